@@ -1,0 +1,1 @@
+"""Analysis tools of :mod:`admittance`."""

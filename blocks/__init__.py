@@ -1,0 +1,79 @@
+"""Blocks of :mod:`admittance`: the block API and the library of basic blocks.
+
+Everything a user composes a diagram from lives here.  See
+:mod:`admittance.blocks.block` for how to write a block of your own.
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .block import (
+    Block,
+    Continuous,
+    Discrete,
+    Function,
+    Hybrid,
+    Parameters,
+    Port,
+    PortMap,
+    Sink,
+    Source,
+)
+from .constant import Constant
+from .errors import (
+    AdmittanceError,
+    AlgebraicLoopError,
+    BlockDefinitionError,
+    BlockError,
+    SimulationError,
+    WiringError,
+)
+from .evaluate import BlockEvaluation, evaluate_block
+from .gain import Gain
+from .integrator import Integrator
+from .logger import Logger
+from .product import Product
+from .sampled import SampledFunction, ZeroOrderHold
+from .saturation import Saturation
+from .signal import Signal, Sine
+from .state_space import LinearSystem
+from .step import Step
+from .sum import Sum
+
+try:
+    __version__ = version("admittance")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "AdmittanceError",
+    "AlgebraicLoopError",
+    "Block",
+    "BlockDefinitionError",
+    "BlockError",
+    "BlockEvaluation",
+    "Constant",
+    "Continuous",
+    "Discrete",
+    "Function",
+    "Gain",
+    "Hybrid",
+    "Integrator",
+    "LinearSystem",
+    "Logger",
+    "Parameters",
+    "Port",
+    "PortMap",
+    "Product",
+    "SampledFunction",
+    "Saturation",
+    "Signal",
+    "SimulationError",
+    "Sine",
+    "Sink",
+    "Source",
+    "Step",
+    "Sum",
+    "WiringError",
+    "ZeroOrderHold",
+    "evaluate_block",
+]

@@ -1,0 +1,477 @@
+"""Blocks, ports and the category base classes.
+
+A block declares, in its constructor, its input and output ports (name,
+shape, unit, description), its continuous and discrete state, its
+parameters, and for each output port the inputs that feed through to it.
+Its methods are *pure functions* of time, state, inputs and parameters: the
+state lives in the simulator, not in the block, so one block instance can be
+simulated any number of times, in any number of diagrams.
+
+Writing a block
+---------------
+Pick the category that matches what the block is; the category fixes the
+methods it must define and their signatures, and the class statement fails
+(:class:`~admittance.blocks.errors.BlockDefinitionError`) if a method is
+missing, forbidden or has the wrong arguments.
+
+==============  ============================================  =========================
+category        methods (all pure)                             state
+==============  ============================================  =========================
+``Source``      ``output(t, p, xp)``                           none, no inputs
+``Function``    ``output(t, u, p, xp)``                        none
+``Continuous``  ``output(t, x, u, p, xp)``,                    continuous ``x``
+                ``derivative(t, x, u, p, xp)``
+``Discrete``    ``output(t, xd, u, p, xp)``,                   discrete ``xd``, sampled
+                ``update(t, xd, u, p, xp) -> xd``
+``Hybrid``      ``output(t, x, xd, u, p, xp)``,                both, sampled or at
+                ``derivative(t, x, xd, u, p, xp)``,            scheduled event times
+                ``update(t, x, xd, u, p, xp) -> (x, xd)``
+``Sink``        none (its inputs are recorded)                 none, no outputs
+==============  ============================================  =========================
+
+The arguments are:
+
+``t``
+    time (a float).
+``x``, ``xd``
+    the block's continuous / discrete state, an array of the declared shape.
+``u``
+    a tuple with one array per input port, in declaration order, so
+    ``tau, tau_ext = u``.
+``p``
+    the block's parameters, an object with one attribute per parameter
+    (``p.k``); values given to the simulator override the block's own.
+``xp``
+    the array namespace to compute with (:mod:`numpy` by default).
+
+``output`` returns the output values: a single array when the block has one
+output port, otherwise a tuple in port order.  ``derivative`` returns an
+array of the state's shape; ``update`` the new state.
+
+Rules that keep a block usable by every backend (a batch evaluator, CasADi
+tracing for a compiled diagram):
+
+* compute with ``xp`` functions (``xp.sin``, ``xp.where``, ``xp.clip``,
+  ``@``), never with :mod:`math` on signals;
+* never write into an input, the state or a parameter in place; build new
+  arrays (``xp.concatenate``, ``xp.stack``);
+* no Python ``if``/``while`` on signal values: use ``xp.where`` (branching on
+  parameters or shapes, fixed when the diagram is built, is fine);
+* declare ``feedthrough=()`` on outputs that do not depend on the current
+  inputs (a state, a held sample): it is what lets feedback loops through
+  the block without an algebraic loop.
+
+Examples
+--------
+A first-order low-pass filter ``T y' = u - y``:
+
+>>> import numpy as np
+>>> from admittance.blocks import Continuous, evaluate_block
+>>> class LowPass(Continuous):
+...     def __init__(self, time_constant, name=None):
+...         super().__init__(name)
+...         self.add_input("u", description="signal to filter")
+...         self.add_output("y", feedthrough=())   # y is the state
+...         self.add_parameter("T", float(time_constant))
+...         self.declare_state((), 0.0)
+...     def output(self, t, x, u, p, xp):
+...         return x
+...     def derivative(self, t, x, u, p, xp):
+...         return (u[0] - x) / p.T
+>>> ev = evaluate_block(LowPass(0.5), inputs={"u": 1.0}, state=0.2)
+>>> float(ev.derivative)
+1.6
+"""
+
+from __future__ import annotations
+
+import inspect
+import re
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import BlockDefinitionError, BlockError
+
+__all__ = [
+    "Block",
+    "Continuous",
+    "Discrete",
+    "Function",
+    "Hybrid",
+    "Parameters",
+    "Port",
+    "PortMap",
+    "Sink",
+    "Source",
+    "as_shape",
+]
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def as_shape(shape: Any, what: str = "shape") -> tuple[int, ...]:
+    """Normalise a shape: ``()`` scalar, ``n`` or ``(n,)`` vector, ``(n, m)`` matrix."""
+    if isinstance(shape, (int, np.integer)):
+        shape = (int(shape),)
+    try:
+        out = tuple(int(s) for s in shape)
+    except TypeError as exc:
+        raise BlockError(f"{what} must be an int or a tuple of ints, got {shape!r}") from exc
+    if any(s < 1 for s in out):
+        raise BlockError(f"{what} must have positive sizes, got {out}")
+    return out
+
+
+def check_name(name: str, what: str) -> str:
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise BlockError(
+            f"{what} {name!r} is not a valid name: use letters, digits and '_', "
+            "starting with a letter (dots separate block and port names)"
+        )
+    return name
+
+
+@dataclass(eq=False, repr=False)
+class Port:
+    """One input or output of a block (or an exported port of a diagram).
+
+    Ports compare by identity; ``port.owner`` is the block or diagram that
+    declared it.
+    """
+
+    owner: Any
+    name: str
+    direction: str  # "input" or "output"
+    shape: tuple[int, ...]
+    unit: str | None = None
+    description: str = ""
+    default: np.ndarray | None = None  # inputs: value used when unconnected
+    feedthrough: tuple[str, ...] | None = None  # outputs: None means "all inputs"
+    index: int = 0
+
+    @property
+    def full_name(self) -> str:
+        """``"block.port"``."""
+        return f"{self.owner.name}.{self.name}"
+
+    def describe(self) -> str:
+        unit = f" [{self.unit}]" if self.unit else ""
+        return f"{self.full_name} {self.direction} shape {self.shape}{unit}"
+
+    def __repr__(self) -> str:
+        return f"<Port {self.describe()}>"
+
+
+class PortMap(Mapping):
+    """Ordered, read-only mapping ``name -> Port`` that also allows ``ports.name``."""
+
+    def __init__(self, owner: Any, direction: str):
+        self._owner = owner
+        self._direction = direction
+        self._ports: dict[str, Port] = {}
+
+    def _add(self, port: Port) -> None:
+        self._ports[port.name] = port
+
+    def __getitem__(self, name: str) -> Port:
+        try:
+            return self._ports[name]
+        except KeyError:
+            known = ", ".join(self._ports) or "none"
+            raise BlockError(
+                f"has no {self._direction} port '{name}' (its {self._direction}s: {known})",
+                block=getattr(self._owner, "name", None),
+            ) from None
+
+    def __getattr__(self, name: str) -> Port:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return self[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._ports
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._ports)
+
+    def __len__(self) -> int:
+        return len(self._ports)
+
+    def __repr__(self) -> str:
+        return "PortMap(" + ", ".join(p.describe() for p in self._ports.values()) + ")"
+
+
+class Parameters:
+    """A block's parameters as attributes (``p.k``), also indexable (``p["k"]``)."""
+
+    def __init__(self, values: Mapping[str, Any]):
+        self.__dict__.update(values)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.__dict__[name]
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+    def __repr__(self) -> str:
+        return "Parameters(" + ", ".join(f"{k}={v!r}" for k, v in self.__dict__.items()) + ")"
+
+
+# Signatures of the methods per category, without ``self``.
+_SIGNATURES: dict[str, dict[str, tuple[str, ...]]] = {
+    "source": {"output": ("t", "p", "xp")},
+    "function": {"output": ("t", "u", "p", "xp")},
+    "continuous": {
+        "output": ("t", "x", "u", "p", "xp"),
+        "derivative": ("t", "x", "u", "p", "xp"),
+    },
+    "discrete": {
+        "output": ("t", "xd", "u", "p", "xp"),
+        "update": ("t", "xd", "u", "p", "xp"),
+    },
+    "hybrid": {
+        "output": ("t", "x", "xd", "u", "p", "xp"),
+        "derivative": ("t", "x", "xd", "u", "p", "xp"),
+        "update": ("t", "x", "xd", "u", "p", "xp"),
+    },
+    "sink": {},
+}
+_METHODS = ("output", "derivative", "update")
+
+
+@dataclass
+class _Sampling:
+    period: float | None = None
+    offset: float = 0.0
+    times: tuple[float, ...] = field(default_factory=tuple)
+
+
+class Block:
+    """Base of every block; subclass one of the categories, not this class.
+
+    Parameters
+    ----------
+    name
+        Unique name inside a diagram; letters, digits and ``_``.  ``None``
+        lets the diagram choose one from the class name.
+    """
+
+    category: ClassVar[str | None] = None
+
+    def __init_subclass__(cls, abstract: bool = False, **kwargs: Any) -> None:
+        # ``class Base(Function, abstract=True)`` skips the checks for an
+        # intermediate base class that leaves methods to its subclasses.
+        super().__init_subclass__(**kwargs)
+        if cls.category is None or abstract:
+            return
+        wanted = _SIGNATURES[cls.category]
+        for method in _METHODS:
+            impl = getattr(cls, method, None)
+            defined = impl is not None and impl is not getattr(Block, method, None)
+            if method in wanted and not defined:
+                raise BlockDefinitionError(
+                    f"{cls.__name__} is a {cls.category} block and must define "
+                    f"{method}(self, {', '.join(wanted[method])})"
+                )
+            if method not in wanted and defined:
+                allowed = ", ".join(wanted) or "no methods"
+                raise BlockDefinitionError(
+                    f"{cls.__name__} is a {cls.category} block and may not define "
+                    f"{method}() (a {cls.category} block has {allowed}); "
+                    "pick the category that matches what the block is"
+                )
+            if method in wanted:
+                _check_signature(cls, method, wanted[method])
+
+    def __init__(self, name: str | None = None):
+        self._name = None if name is None else check_name(name, "block name")
+        self.inputs = PortMap(self, "input")
+        self.outputs = PortMap(self, "output")
+        self.params: dict[str, Any] = {}
+        self.state_shape: tuple[int, ...] | None = None
+        self.initial_state: np.ndarray | None = None
+        self.discrete_shape: tuple[int, ...] | None = None
+        self.initial_discrete: np.ndarray | None = None
+        self.sampling = _Sampling()
+
+    # -- identity ---------------------------------------------------------
+    @property
+    def name(self) -> str:
+        """The block's name (fixed once the block is in a diagram)."""
+        return self._name if self._name is not None else type(self).__name__.lower()
+
+    def _set_name(self, name: str) -> None:
+        self._name = check_name(name, "block name")
+
+    # -- declarations -----------------------------------------------------
+    def add_input(
+        self,
+        name: str,
+        shape: Any = (),
+        *,
+        unit: str | None = None,
+        description: str = "",
+        default: Any = None,
+    ) -> Port:
+        """Declare an input port; ``default`` is used when it is left unconnected."""
+        if self.category in ("source",):
+            raise BlockError("a source block has no inputs", block=self.name, port=name)
+        self._check_new_port(name)
+        shape = as_shape(shape, f"shape of input '{name}'")
+        if default is not None:
+            default = self._value_of_shape(default, shape, f"default of input '{name}'")
+        port = Port(self, name, "input", shape, unit, description, default, None, len(self.inputs))
+        self.inputs._add(port)
+        return port
+
+    def add_output(
+        self,
+        name: str,
+        shape: Any = (),
+        *,
+        unit: str | None = None,
+        description: str = "",
+        feedthrough: Any = None,
+    ) -> Port:
+        """Declare an output port.
+
+        ``feedthrough`` lists the input ports whose *current* value the output
+        depends on; ``None`` (the default, conservative) means all inputs,
+        ``()`` none (the output is a function of time, state and parameters).
+        """
+        if self.category == "sink":
+            raise BlockError("a sink block has no outputs", block=self.name, port=name)
+        self._check_new_port(name)
+        shape = as_shape(shape, f"shape of output '{name}'")
+        if feedthrough is not None:
+            feedthrough = (feedthrough,) if isinstance(feedthrough, str) else tuple(feedthrough)
+        port = Port(self, name, "output", shape, unit, description, None, feedthrough,
+                    len(self.outputs))
+        self.outputs._add(port)
+        return port
+
+    def add_parameter(self, name: str, value: Any) -> None:
+        """Declare a parameter; methods read it as ``p.<name>``."""
+        check_name(name, "parameter name")
+        self.params[name] = value
+
+    def declare_state(self, shape: Any, initial: Any = 0.0) -> None:
+        """Declare the continuous state (one array of ``shape``) and its initial value."""
+        if self.category not in ("continuous", "hybrid"):
+            raise BlockError(f"a {self.category} block has no continuous state", block=self.name)
+        self.state_shape = as_shape(shape, "state shape")
+        self.initial_state = self._value_of_shape(initial, self.state_shape, "initial state")
+
+    def declare_discrete_state(self, shape: Any, initial: Any = 0.0) -> None:
+        """Declare the discrete state (one array of ``shape``) and its initial value."""
+        if self.category not in ("discrete", "hybrid"):
+            raise BlockError(f"a {self.category} block has no discrete state", block=self.name)
+        self.discrete_shape = as_shape(shape, "discrete state shape")
+        self.initial_discrete = self._value_of_shape(initial, self.discrete_shape,
+                                                     "initial discrete state")
+
+    def declare_sampling(
+        self, period: float | None = None, offset: float = 0.0, times: Any = ()
+    ) -> None:
+        """When ``update`` runs: every ``period`` from ``offset``, and/or at given ``times``."""
+        if self.category not in ("discrete", "hybrid"):
+            raise BlockError(f"a {self.category} block has no update to schedule",
+                             block=self.name)
+        if period is not None and not (np.isfinite(period) and period > 0):
+            raise BlockError(f"sample period must be positive and finite, got {period!r}",
+                             block=self.name)
+        if not (np.isfinite(offset) and offset >= 0):
+            raise BlockError(f"sample offset must be >= 0, got {offset!r}", block=self.name)
+        times = tuple(sorted(float(t) for t in np.atleast_1d(np.asarray(times, dtype=float))))
+        if any(not np.isfinite(t) for t in times):
+            raise BlockError(f"event times must be finite, got {times}", block=self.name)
+        if period is None and not times:
+            raise BlockError("give a sample period or a list of event times", block=self.name)
+        self.sampling = _Sampling(None if period is None else float(period), float(offset), times)
+
+    # -- helpers ----------------------------------------------------------
+    def _check_new_port(self, name: str) -> None:
+        check_name(name, "port name")
+        if name in self.inputs or name in self.outputs:
+            raise BlockError("port declared twice", block=self.name, port=name)
+
+    def _value_of_shape(self, value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != shape:
+            try:
+                arr = np.broadcast_to(arr, shape).copy()
+            except ValueError:
+                raise BlockError(f"{what} has shape {arr.shape}, expected {shape}",
+                                 block=self.name) from None
+        return arr
+
+    def __repr__(self) -> str:
+        ins = ", ".join(f"{p.name}{list(p.shape)}" for p in self.inputs.values())
+        outs = ", ".join(f"{p.name}{list(p.shape)}" for p in self.outputs.values())
+        return f"<{type(self).__name__} '{self.name}': ({ins}) -> ({outs})>"
+
+
+def _check_signature(cls: type, method: str, expected: tuple[str, ...]) -> None:
+    fn = getattr(cls, method)
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):  # builtins, C functions: cannot check
+        return
+    params = [p for p in sig.parameters.values()
+              if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    star = any(p.kind is p.VAR_POSITIONAL for p in sig.parameters.values())
+    names = [p.name for p in params][1:]  # drop self
+    required = [p for p in params[1:] if p.default is p.empty]
+    if star or (len(required) <= len(expected) <= len(names)):
+        return
+    raise BlockDefinitionError(
+        f"{cls.__name__}.{method} must take (self, {', '.join(expected)}) "
+        f"as a {cls.category} block; it takes (self, {', '.join(names)})"
+    )
+
+
+class Source(Block):
+    """A block with outputs only: ``output(t, p, xp)``."""
+
+
+
+class Function(Block):
+    """A static block (no state): ``output(t, u, p, xp)``."""
+
+
+class Continuous(Block):
+    """A block with continuous state: ``output(t, x, u, p, xp)``, ``derivative(t, x, u, p, xp)``."""
+
+
+class Discrete(Block):
+    """A sampled block: ``output(t, xd, u, p, xp)``, ``update(t, xd, u, p, xp)``.
+
+    Declare the state with :meth:`declare_discrete_state` and the sample times
+    with :meth:`declare_sampling`.  Between updates the output is held (zero-order hold).
+    """
+
+
+class Hybrid(Block):
+    """A block with continuous and discrete state, updated at sample or event times.
+
+    ``output(t, x, xd, u, p, xp)``, ``derivative(t, x, xd, u, p, xp)``,
+    ``update(t, x, xd, u, p, xp) -> (x, xd)``: at an update the block may
+    reset its continuous state too (e.g. integrals over a data interval).
+    """
+
+
+class Sink(Block):
+    """A block with inputs only; the simulator records them under ``"<sink>.<input>"``."""
+
+
+# The category is set after the classes exist, so the checks apply to user
+# subclasses and not to these abstract bases.
+Source.category = "source"
+Function.category = "function"
+Continuous.category = "continuous"
+Discrete.category = "discrete"
+Hybrid.category = "hybrid"
+Sink.category = "sink"

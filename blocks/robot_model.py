@@ -1,0 +1,381 @@
+"""Symbolic rigid-body dynamics of an n-link planar serial arm.
+
+The arm has revolute joints about parallel ``z`` axes and links in the ``x-y``
+plane; joint angle ``q_i`` is measured relative to the previous link (``q_1``
+from the ``+X`` axis).  The dynamics are derived with CasADi ``SX`` symbols from
+the Lagrangian ``L = T - V`` and follow the convention of the paper (eq. 4)::
+
+    M(q) qdd + C(q, qd) qd + G(q) + tau_ext = tau
+
+``C`` is built from the Christoffel symbols of the first kind, so that
+``Mdot = C + C^T`` and ``Mdot - 2 C`` is skew-symmetric.
+
+Every quantity is available three ways on an :class:`ArmModel`:
+
+* ``model.expressions[name]``: the ``SX`` expression in ``model.symbols``;
+* ``model.functions[name]``: a compiled :class:`casadi.Function`.  CasADi
+  Functions accept numeric *and* symbolic (``SX`` or ``MX``) arguments, so a
+  later backend (an optimiser, an integrator) can compose them directly, e.g.
+  ``model.functions["M"](casadi.MX.sym("q", 2))`` returns an ``MX`` matrix;
+* numpy wrappers (``model.M(q)``, ``model.qdd(q, qd, tau, tau_ext)``, ...) that
+  check shapes and return float64 arrays, vectors being 1-D.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["ArmModel", "ArmParameters", "generate_arm_model"]
+
+_LINK_FIELDS = ("masses", "lengths", "com", "inertias")
+
+
+def _real(name: str, value: object) -> float:
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} is not a real number") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{name} = {out!r} is not allowed: it must be finite")
+    return out
+
+
+def _reals(name: str, values: object) -> tuple[float, ...]:
+    if isinstance(values, str | bytes) or not isinstance(values, Sequence | np.ndarray):
+        raise ValueError(f"{name} = {values!r} must be a 1-D sequence of real numbers")
+    arr = np.asarray(values, dtype=object)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {arr.shape}")
+    return tuple(_real(f"{name}[{i}]", v) for i, v in enumerate(arr))
+
+
+@dataclass(frozen=True)
+class ArmParameters:
+    """Physical parameters of an n-link planar arm (SI units).
+
+    Parameters
+    ----------
+    masses : sequence of float
+        Link masses ``m_i > 0`` [kg].
+    lengths : sequence of float
+        Link lengths ``l_i > 0`` [m] (joint to joint).
+    com : sequence of float
+        Distance ``c_i`` of link ``i``'s centre of mass from its proximal joint,
+        along the link, ``0 <= c_i <= l_i`` [m].
+    inertias : sequence of float
+        Moments of inertia about the centre of mass, ``z`` axis, ``I_i >= 0``
+        [kg m^2].  ``M(q)`` is guaranteed positive definite when every
+        ``I_i > 0``; with point masses at the joints it may be singular.
+    gravity : float
+        Gravitational acceleration magnitude ``g >= 0`` [m/s^2].
+    gravity_direction : 2-sequence of float
+        Direction of gravity in the plane, normalised on construction.  The
+        default ``(0, -1)`` means the arm moves in a vertical plane.
+
+    All sequences are stored as tuples of floats; invalid values raise
+    :class:`ValueError` naming the parameter, the index and the allowed range.
+
+    Examples
+    --------
+    >>> p = ArmParameters.table1()
+    >>> p.n, p.masses, p.com
+    (2, (2.0, 2.0), (0.1, 0.1))
+    """
+
+    masses: Sequence[float]
+    lengths: Sequence[float]
+    com: Sequence[float]
+    inertias: Sequence[float]
+    gravity: float = 9.81
+    gravity_direction: Sequence[float] = field(default=(0.0, -1.0))
+
+    def __post_init__(self) -> None:
+        vals = {name: _reals(name, getattr(self, name)) for name in _LINK_FIELDS}
+        n = len(vals["masses"])
+        if n < 1:
+            raise ValueError("masses must have at least one entry (n >= 1 links)")
+        for name in _LINK_FIELDS[1:]:
+            if len(vals[name]) != n:
+                raise ValueError(
+                    f"{name} has {len(vals[name])} entries but masses has {n}; "
+                    "masses, lengths, com and inertias must all have the same length n >= 1"
+                )
+        for i in range(n):
+            m, l, c, inertia = (vals[name][i] for name in _LINK_FIELDS)
+            if m <= 0.0:
+                raise ValueError(f"masses[{i}] = {m!r} is not allowed: masses must be > 0")
+            if l <= 0.0:
+                raise ValueError(f"lengths[{i}] = {l!r} is not allowed: lengths must be > 0")
+            if not 0.0 <= c <= l:
+                raise ValueError(
+                    f"com[{i}] = {c!r} is not allowed: com must lie in [0, lengths[{i}]] "
+                    f"= [0, {l!r}]"
+                )
+            if inertia < 0.0:
+                raise ValueError(
+                    f"inertias[{i}] = {inertia!r} is not allowed: inertias must be >= 0"
+                )
+        g = _real("gravity", self.gravity)
+        if g < 0.0:
+            raise ValueError(f"gravity = {g!r} is not allowed: gravity must be >= 0")
+        d = _reals("gravity_direction", self.gravity_direction)
+        norm = math.hypot(*d) if len(d) == 2 else 0.0
+        if len(d) != 2 or norm == 0.0:
+            raise ValueError(
+                f"gravity_direction = {d!r} is not allowed: it must be a nonzero 2-vector"
+            )
+        # frozen dataclass: object.__setattr__ is the sanctioned way to normalise fields.
+        for name in _LINK_FIELDS:
+            object.__setattr__(self, name, vals[name])
+        object.__setattr__(self, "gravity", g)
+        object.__setattr__(self, "gravity_direction", (d[0] / norm, d[1] / norm))
+
+    @property
+    def n(self) -> int:
+        """Number of links (= joints)."""
+        return len(self.masses)
+
+    @classmethod
+    def table1(cls, com_fraction: float = 0.5, gravity: float = 9.81) -> ArmParameters:
+        """Two-link arm of the paper's Table I.
+
+        ``m1 = m2 = 2.0 kg``, ``l1 = l2 = 0.20 m``, ``I1 = I2 = 0.027 kg m^2``;
+        the centres of mass sit at ``com_fraction`` of each link length.
+        """
+        lengths = (0.20, 0.20)
+        return cls(
+            masses=(2.0, 2.0),
+            lengths=lengths,
+            com=tuple(com_fraction * l for l in lengths),
+            inertias=(0.027, 0.027),
+            gravity=gravity,
+        )
+
+
+class _Evaluator:
+    """Call a casadi Function on preallocated numpy buffers.
+
+    A plain ``fn(np_array)`` call spends ~50 us converting arguments through
+    SWIG; ``Function.buffer`` evaluates in place in ~2 us.  The buffers are
+    shared, so one evaluator is not re-entrant (not thread-safe).
+    """
+
+    def __init__(self, fn: ca.Function) -> None:
+        self._args = [np.zeros(fn.size1_in(i)) for i in range(fn.n_in())]
+        rows, cols = fn.size_out(0)
+        # Vectors come back 1-D; matrices column-major, as casadi writes them.
+        self._out = np.zeros(rows) if cols == 1 else np.zeros((rows, cols), order="F")
+        self._buf, self._eval = fn.buffer()
+        for i, arg in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(arg))
+        self._buf.set_res(0, memoryview(self._out.reshape(-1, order="F")))
+
+    def __call__(self, *args: np.ndarray) -> np.ndarray:
+        for buf, arg in zip(self._args, args):
+            buf[:] = arg
+        self._eval()
+        return self._out.copy(order="C")
+
+
+class ArmModel:
+    """Symbolic and numeric dynamics of a planar serial arm.
+
+    Parameters
+    ----------
+    params : ArmParameters
+        Physical parameters; the model is derived once, in the constructor.
+
+    Attributes
+    ----------
+    params : ArmParameters
+    n : int
+        Number of joints.
+    symbols : dict[str, casadi.SX]
+        ``q``, ``qd``, ``tau``, ``tau_ext`` (each ``n x 1``).
+    expressions : dict[str, casadi.SX]
+        ``M``, ``C``, ``G``, ``kappa``, ``kappa_pose``, ``J``, ``J_pose``,
+        ``Jdot_qd``, ``forward_dynamics``, ``kinetic_energy``,
+        ``potential_energy``, ``energy`` in terms of :attr:`symbols`.
+    functions : dict[str, casadi.Function]
+        The same keys, compiled; inputs are the subset of ``(q, qd, tau,
+        tau_ext)`` each expression uses, in that order.  They accept numbers,
+        ``DM``, ``SX`` or ``MX`` arguments, so they can be embedded in other
+        CasADi graphs.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> model = ArmModel(ArmParameters.table1())
+    >>> np.round(model.M([0, 0]), 4)
+    array([[0.254, 0.087],
+           [0.087, 0.047]])
+    >>> np.round(model.G([0, 0]), 4)
+    array([7.848, 1.962])
+    >>> model.kappa([0, np.pi / 2]).round(4)
+    array([0.2, 0.2])
+    >>> model.functions["M"](ca.SX.sym("q", 2)).shape
+    (2, 2)
+    """
+
+    def __init__(self, params: ArmParameters) -> None:
+        if not isinstance(params, ArmParameters):
+            raise TypeError(f"params must be an ArmParameters, got {type(params).__name__}")
+        self.params = params
+        n = self.n = params.n
+        q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
+        tau, tau_ext = ca.SX.sym("tau", n), ca.SX.sym("tau_ext", n)
+        g, (dx, dy) = params.gravity, params.gravity_direction
+
+        # Forward kinematics: absolute link angle is the cumulative joint sum.
+        joint = ca.SX.zeros(2)
+        angle = ca.SX(0)
+        T, V = ca.SX(0), ca.SX(0)
+        for i in range(n):
+            angle = angle + q[i]
+            u = ca.vertcat(ca.cos(angle), ca.sin(angle))
+            p_c = joint + params.com[i] * u
+            v_c = ca.jtimes(p_c, q, qd)  # v = (dp/dq) qd
+            omega = ca.sum1(qd[: i + 1])
+            T += 0.5 * params.masses[i] * ca.dot(v_c, v_c) + 0.5 * params.inertias[i] * omega**2
+            V -= params.masses[i] * g * (dx * p_c[0] + dy * p_c[1])
+            joint = joint + params.lengths[i] * u
+        kappa = joint
+        kappa_pose = ca.vertcat(kappa, angle)
+
+        # T is quadratic in qd, so its Hessian is M(q) exactly.  Rebuilding it from
+        # the lower triangle makes M symmetric bit-for-bit, not just to rounding.
+        M = ca.tril2symm(ca.tril(ca.hessian(T, qd)[0]))
+        # dM[i] = dM/dq_i; C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) qd_i.
+        dM = [ca.reshape(ca.jacobian(ca.vec(M), q[i]), n, n) for i in range(n)]
+        C = ca.SX.zeros(n, n)
+        for k in range(n):
+            for j in range(n):
+                C[k, j] = sum(
+                    0.5 * (dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qd[i] for i in range(n)
+                )
+        G = ca.gradient(V, q)
+        J = ca.jacobian(kappa, q)
+        Jdot_qd = ca.jtimes(J @ qd, q, qd)  # d/dt(J) qd = d(J qd)/dq qd, qd held fixed
+        # Solve, never invert: cheaper and better conditioned.
+        qdd = ca.solve(M, tau - tau_ext - C @ qd - G)
+
+        self.symbols: dict[str, ca.SX] = {"q": q, "qd": qd, "tau": tau, "tau_ext": tau_ext}
+        self.expressions: dict[str, ca.SX] = {
+            "M": M,
+            "C": C,
+            "G": G,
+            "kappa": kappa,
+            "kappa_pose": kappa_pose,
+            "J": J,
+            "J_pose": ca.jacobian(kappa_pose, q),
+            "Jdot_qd": Jdot_qd,
+            "forward_dynamics": qdd,
+            "kinetic_energy": T,
+            "potential_energy": V,
+            "energy": T + V,
+        }
+        inputs = {
+            "M": ("q",),
+            "G": ("q",),
+            "kappa": ("q",),
+            "kappa_pose": ("q",),
+            "J": ("q",),
+            "J_pose": ("q",),
+            "potential_energy": ("q",),
+            "forward_dynamics": ("q", "qd", "tau", "tau_ext"),
+        }
+        self.functions: dict[str, ca.Function] = {}
+        self._fast: dict[str, _Evaluator] = {}
+        for name, expr in self.expressions.items():
+            args = inputs.get(name, ("q", "qd"))
+            # Dense outputs so the numeric buffers below have a fixed column-major layout.
+            self.functions[name] = fn = ca.Function(
+                name, [self.symbols[a] for a in args], [ca.densify(expr)], list(args), [name]
+            )
+            self._fast[name] = _Evaluator(fn)
+
+    def __repr__(self) -> str:
+        return f"ArmModel(n={self.n}, params={self.params!r})"
+
+    # -- numpy wrappers -------------------------------------------------------------
+
+    def _vec(self, name: str, x: object) -> np.ndarray:
+        arr = np.asarray(x, dtype=np.float64)
+        if arr.shape not in ((self.n,), (self.n, 1)):
+            raise ValueError(f"{name} must have shape ({self.n},), got {arr.shape}")
+        return arr.reshape(self.n)
+
+    def M(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Inertia matrix ``M(q)``, shape ``(n, n)``."""
+        return self._fast["M"](self._vec("q", q))
+
+    def C(self, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Coriolis/centrifugal matrix ``C(q, qd)`` (Christoffel form), shape ``(n, n)``."""
+        return self._fast["C"](self._vec("q", q), self._vec("qd", qd))
+
+    def G(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Gravity torque ``G(q) = dV/dq``, shape ``(n,)``."""
+        return self._fast["G"](self._vec("q", q))
+
+    def kappa(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
+        """End-effector position ``[x, y]``, shape ``(2,)``."""
+        return self._fast["kappa"](self._vec("q", q))
+
+    def kappa_pose(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
+        """End-effector pose ``[x, y, phi]`` with ``phi = sum(q)``, shape ``(3,)``."""
+        return self._fast["kappa_pose"](self._vec("q", q))
+
+    def J(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Position Jacobian ``d kappa / dq``, shape ``(2, n)``."""
+        return self._fast["J"](self._vec("q", q))
+
+    def J_pose(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Pose Jacobian ``d kappa_pose / dq``, shape ``(3, n)``."""
+        return self._fast["J_pose"](self._vec("q", q))
+
+    def Jdot_qd(
+        self, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray
+    ) -> np.ndarray:
+        """``(d/dt J) qd``, the velocity-product term of the end-effector acceleration."""
+        return self._fast["Jdot_qd"](self._vec("q", q), self._vec("qd", qd))
+
+    def qdd(
+        self,
+        q: Sequence[float] | np.ndarray,
+        qd: Sequence[float] | np.ndarray,
+        tau: Sequence[float] | np.ndarray,
+        tau_ext: Sequence[float] | np.ndarray,
+    ) -> np.ndarray:
+        """Forward dynamics: ``qdd`` solving ``M qdd = tau - tau_ext - C qd - G``."""
+        return self._fast["forward_dynamics"](
+            self._vec("q", q),
+            self._vec("qd", qd),
+            self._vec("tau", tau),
+            self._vec("tau_ext", tau_ext),
+        )
+
+    forward_dynamics = qdd
+
+    def kinetic_energy(
+        self, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray
+    ) -> float:
+        """Kinetic energy ``T(q, qd)`` [J]."""
+        return float(self._fast["kinetic_energy"](self._vec("q", q), self._vec("qd", qd))[0])
+
+    def potential_energy(self, q: Sequence[float] | np.ndarray) -> float:
+        """Gravitational potential energy ``V(q)`` [J] (zero with all COMs at the base height)."""
+        return float(self._fast["potential_energy"](self._vec("q", q))[0])
+
+    def energy(self, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray) -> float:
+        """Total mechanical energy ``T + V`` [J]."""
+        return float(self._fast["energy"](self._vec("q", q), self._vec("qd", qd))[0])
+
+
+def generate_arm_model(params: ArmParameters) -> ArmModel:
+    """Derive the symbolic dynamics of the arm described by ``params``."""
+    return ArmModel(params)

@@ -1,0 +1,83 @@
+"""Time-signal sources: a sine wave, and a signal from any callable of time."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .block import Source
+from .errors import BlockError
+
+__all__ = ["Signal", "Sine"]
+
+
+class Sine(Source):
+    """``y = bias + amplitude * sin(frequency * t + phase)``, elementwise.
+
+    Parameters
+    ----------
+    amplitude, frequency, phase, bias
+        Frequency in rad/s, phase in rad; all broadcast to a common shape.
+    unit, name
+        Output unit and block name.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from admittance.blocks import Sine, evaluate_block
+    >>> y = evaluate_block(Sine(2.0, frequency=np.pi), t=0.5)["y"]
+    >>> float(np.round(y, 12))
+    2.0
+    """
+
+    def __init__(self, amplitude: Any = 1.0, frequency: Any = 1.0, phase: Any = 0.0,
+                 bias: Any = 0.0, *, unit: str | None = None, name: str | None = None):
+        super().__init__(name)
+        a, w, ph, b = np.broadcast_arrays(*(np.asarray(v, dtype=float)
+                                            for v in (amplitude, frequency, phase, bias)))
+        self.add_output("y", a.shape, unit=unit, description="sine wave")
+        for key, value in zip(("amplitude", "frequency", "phase", "bias"), (a, w, ph, b)):
+            self.add_parameter(key, value.copy())
+
+    def output(self, t, p, xp):
+        return p.bias + p.amplitude * xp.sin(p.frequency * t + p.phase)
+
+
+class Signal(Source):
+    """A signal from a callable of time, ``y = function(t)``.
+
+    Parameters
+    ----------
+    function
+        ``function(t) -> array``.  It should be a pure function of ``t``.
+        Written with numpy, it is evaluated by calling it; a later compiled
+        backend can trace it only if it uses operations that accept symbols.
+    shape
+        Output shape; by default the shape of ``function(0.0)``.
+    unit, name
+        Output unit and block name.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from admittance.blocks import Signal, evaluate_block
+    >>> qd = Signal(lambda t: np.array([0.3 + 0.2 * np.exp(-t), 0.3 * np.exp(-t)]))
+    >>> evaluate_block(qd, t=0.0)["y"]
+    array([0.5, 0.3])
+    """
+
+    def __init__(self, function: Callable[[float], Any], shape: Any = None, *,
+                 unit: str | None = None, name: str | None = None):
+        super().__init__(name)
+        if not callable(function):
+            raise BlockError(f"function must be callable, got {type(function).__name__}",
+                             block=name)
+        if shape is None:
+            shape = np.shape(function(0.0))
+        self.add_output("y", shape, unit=unit, description="signal from a callable")
+        self.add_parameter("function", function)
+
+    def output(self, t, p, xp):
+        return xp.asarray(p.function(t), dtype=float)

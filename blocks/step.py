@@ -1,0 +1,50 @@
+"""Step source."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .block import Source
+
+__all__ = ["Step"]
+
+
+class Step(Source):
+    """A step: ``y = before`` for ``t < time``, ``after`` from ``time`` on.
+
+    Parameters
+    ----------
+    time
+        Step time (s).
+    after, before
+        Values after and before the step (broadcast to a common shape).
+    unit, name
+        Output unit and block name.
+
+    Notes
+    -----
+    A fixed-step solver sees the step at the first step boundary at or after
+    ``time``; put a sample time or event there if the exact instant matters.
+
+    Examples
+    --------
+    >>> from admittance.blocks import Step, evaluate_block
+    >>> float(evaluate_block(Step(1.0, after=2.0), t=0.5)["y"])
+    0.0
+    >>> float(evaluate_block(Step(1.0, after=2.0), t=1.0)["y"])
+    2.0
+    """
+
+    def __init__(self, time: float = 0.0, after: Any = 1.0, before: Any = 0.0, *,
+                 unit: str | None = None, name: str | None = None):
+        super().__init__(name)
+        after, before = np.broadcast_arrays(np.asarray(after, float), np.asarray(before, float))
+        self.add_output("y", after.shape, unit=unit, description="step signal")
+        self.add_parameter("time", float(time))
+        self.add_parameter("after", after.copy())
+        self.add_parameter("before", before.copy())
+
+    def output(self, t, p, xp):
+        return xp.where(t >= p.time, p.after, p.before)

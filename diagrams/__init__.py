@@ -1,0 +1,25 @@
+"""Diagrams and the scheduler of :mod:`admittance`.
+
+Compose blocks into a :class:`Diagram`, wire ports with
+:meth:`Diagram.connect`, and run it with :func:`simulate`, which returns a
+:class:`SimulationResult`.  The step semantics are in
+:mod:`admittance.diagrams.simulator`.
+"""
+
+from .build import BuiltDiagram, build_diagram
+from .diagram import Diagram
+from .engine import Engine
+from .plotting import plot_signals
+from .result import SimulationResult, load_result
+from .simulator import simulate
+
+__all__ = [
+    "BuiltDiagram",
+    "Diagram",
+    "Engine",
+    "SimulationResult",
+    "build_diagram",
+    "load_result",
+    "plot_signals",
+    "simulate",
+]

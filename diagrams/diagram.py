@@ -1,0 +1,235 @@
+"""Diagrams: blocks wired port to port, usable as a block inside another diagram."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+from admittance.blocks.block import Block, Port, PortMap, check_name
+from admittance.blocks.errors import WiringError
+
+__all__ = ["Diagram", "units_compatible"]
+
+
+def units_compatible(a: str | None, b: str | None) -> bool:
+    """Two ports' units agree if either is unspecified or both spell the same unit."""
+    if a is None or b is None:
+        return True
+    return a.replace(" ", "") == b.replace(" ", "")
+
+
+class Diagram:
+    """A set of blocks and the wires between their ports.
+
+    Parameters
+    ----------
+    name
+        The diagram's name; when it is used as a subsystem, its blocks'
+        signals are named ``"<name>.<block>.<port>"``.
+
+    Notes
+    -----
+    A diagram exports ports with :meth:`export_input` and
+    :meth:`export_output`; it can then be added to another diagram and wired
+    like any block.  The scheduler flattens nested diagrams, so algebraic
+    loops are found at port level through subsystem boundaries.
+
+    Examples
+    --------
+    >>> from admittance.blocks import Gain, Integrator
+    >>> from admittance.diagrams import Diagram, simulate
+    >>> d = Diagram("decay")
+    >>> x = d.add(Integrator(initial=1.0, name="x"))
+    >>> k = d.add(Gain(-2.0, name="k"))
+    >>> d.connect(x.outputs.y, k.inputs.u)
+    >>> d.connect("k.y", "x.u")
+    >>> res = simulate(d, 1.0, dt=1e-3)
+    >>> round(float(res["x.y"][-1]), 6)       # exp(-2)
+    0.135335
+    """
+
+    def __init__(self, name: str = "diagram"):
+        self._name = check_name(name, "diagram name")
+        self.blocks: dict[str, Block | Diagram] = {}
+        self.inputs = PortMap(self, "input")
+        self.outputs = PortMap(self, "output")
+        self._driver: dict[Port, Port] = {}  # destination input -> source output
+        self._exported_inputs: dict[str, list[Port]] = {}  # exported name -> internal inputs
+        self._bound_by_export: dict[Port, str] = {}  # internal input -> exported name
+        self._exported_outputs: dict[str, Port] = {}  # exported name -> internal output
+        self._fixed: dict[Port, np.ndarray] = {}
+        self._counts: dict[str, int] = {}
+
+    @property
+    def name(self) -> str:
+        return self._name
+
+    def _set_name(self, name: str) -> None:
+        self._name = check_name(name, "diagram name")
+
+    # -- building -----------------------------------------------------------
+    def add(self, *blocks: Block | Diagram) -> Any:
+        """Add blocks (or diagrams); returns the block, or a tuple for several.
+
+        A block without a name gets one from its class (``gain``, ``gain_1``, ...).
+        """
+        for block in blocks:
+            if not isinstance(block, (Block, Diagram)):
+                raise WiringError(f"diagram '{self.name}': can only add blocks and diagrams, "
+                                  f"got {type(block).__name__}")
+            if any(b is block for b in self.blocks.values()):
+                raise WiringError(f"diagram '{self.name}': block '{block.name}' was added "
+                                  "twice; create a second instance for a second copy")
+            if block is self:
+                raise WiringError(f"diagram '{self.name}' cannot contain itself")
+            if getattr(block, "_name", None) is None:
+                base = block.name
+                k = self._counts.get(base, 0)
+                while (candidate := base if k == 0 else f"{base}_{k}") in self.blocks:
+                    k += 1
+                self._counts[base] = k + 1
+                block._set_name(candidate)
+            if block.name in self.blocks:
+                raise WiringError(
+                    f"diagram '{self.name}': duplicate block name '{block.name}' "
+                    f"({type(self.blocks[block.name]).__name__} and {type(block).__name__}); "
+                    "give each block a unique name=")
+            self.blocks[block.name] = block
+        return blocks[0] if len(blocks) == 1 else blocks
+
+    def __getitem__(self, name: str) -> Block | Diagram:
+        try:
+            return self.blocks[name]
+        except KeyError:
+            raise WiringError(f"diagram '{self.name}' has no block '{name}' "
+                              f"(its blocks: {', '.join(self.blocks) or 'none'})") from None
+
+    def __iter__(self) -> Iterator[Block | Diagram]:
+        return iter(self.blocks.values())
+
+    def _port(self, ref: Port | str, direction: str) -> Port:
+        if isinstance(ref, Port):
+            port = ref
+            owner = port.owner
+            if not any(b is owner for b in self.blocks.values()):
+                raise WiringError(f"diagram '{self.name}': port {port.full_name} belongs to "
+                                  f"'{owner.name}', which is not in this diagram; add it first")
+        elif isinstance(ref, str):
+            block_name, dot, port_name = ref.rpartition(".")
+            if not dot:
+                raise WiringError(f"diagram '{self.name}': '{ref}' is not 'block.port'")
+            block = self[block_name]
+            ports = block.outputs if direction == "output" else block.inputs
+            if port_name not in ports:
+                raise WiringError(
+                    f"diagram '{self.name}': block '{block_name}' has no {direction} port "
+                    f"'{port_name}' (its {direction}s: {', '.join(ports) or 'none'})")
+            port = ports[port_name]
+        else:
+            raise WiringError(f"expected a Port or a 'block.port' string, got {ref!r}")
+        if port.direction != direction:
+            raise WiringError(
+                f"diagram '{self.name}': {port.full_name} is an {port.direction} port, "
+                f"but an {direction} is needed here (connect(output, input))")
+        return port
+
+    def connect(self, source: Port | str, destination: Port | str) -> None:
+        """Wire an output port to an input port.
+
+        Raises
+        ------
+        WiringError
+            Unknown port, shape or unit mismatch (naming both ends), or an input
+            that already has a driver.
+        """
+        src = self._port(source, "output")
+        dst = self._port(destination, "input")
+        self._check_compatible(src, dst)
+        if dst in self._driver:
+            raise WiringError(
+                f"diagram '{self.name}': input {dst.full_name} already has a driver "
+                f"({self._driver[dst].full_name}); cannot also connect {src.full_name}. "
+                "Sum the signals with a Sum block if both are meant")
+        if dst in self._bound_by_export:
+            raise WiringError(f"diagram '{self.name}': input {dst.full_name} is driven by the "
+                              f"exported input '{self._bound_by_export[dst]}'")
+        if dst in self._fixed:
+            raise WiringError(f"diagram '{self.name}': input {dst.full_name} has a fixed value")
+        self._driver[dst] = src
+
+    def _check_compatible(self, src: Port, dst: Port) -> None:
+        if src.shape != dst.shape:
+            raise WiringError(
+                f"diagram '{self.name}': shape mismatch connecting {src.full_name} "
+                f"(shape {src.shape}) to {dst.full_name} (shape {dst.shape})")
+        if not units_compatible(src.unit, dst.unit):
+            raise WiringError(
+                f"diagram '{self.name}': unit mismatch connecting {src.full_name} "
+                f"[{src.unit}] to {dst.full_name} [{dst.unit}]")
+
+    def fix_input(self, destination: Port | str, value: Any) -> None:
+        """Give an input a constant value instead of a wire."""
+        dst = self._port(destination, "input")
+        value = np.asarray(value, dtype=float)
+        if value.shape != dst.shape:
+            raise WiringError(f"diagram '{self.name}': fixed value for {dst.full_name} has "
+                              f"shape {value.shape}, the port expects {dst.shape}")
+        if dst in self._driver or dst in self._bound_by_export:
+            raise WiringError(f"diagram '{self.name}': input {dst.full_name} is already driven")
+        self._fixed[dst] = value
+
+    def export_input(self, name: str, *destinations: Port | str, unit: str | None = None,
+                     description: str = "") -> Port:
+        """Make internal inputs settable from outside as the diagram's input ``name``."""
+        check_name(name, "exported port name")
+        if name in self.inputs or name in self.outputs:
+            raise WiringError(f"diagram '{self.name}': port '{name}' exported twice")
+        if not destinations:
+            raise WiringError(f"diagram '{self.name}': export_input('{name}') needs at least "
+                              "one internal input port")
+        ports = [self._port(d, "input") for d in destinations]
+        for p in ports:
+            if p.shape != ports[0].shape or not units_compatible(p.unit, ports[0].unit):
+                raise WiringError(f"diagram '{self.name}': exported input '{name}' binds "
+                                  f"{ports[0].describe()} and {p.describe()}, which differ")
+            if p in self._driver or p in self._bound_by_export or p in self._fixed:
+                raise WiringError(f"diagram '{self.name}': input {p.full_name} is already "
+                                  "driven; it cannot also be exported")
+        unit = unit if unit is not None else ports[0].unit
+        port = Port(self, name, "input", ports[0].shape, unit,
+                    description or ports[0].description, None, None, len(self.inputs))
+        self.inputs._add(port)
+        self._exported_inputs[name] = ports
+        for p in ports:
+            self._bound_by_export[p] = name
+        return port
+
+    def export_output(self, name: str, source: Port | str, *, description: str = "") -> Port:
+        """Make an internal output visible from outside as the diagram's output ``name``."""
+        check_name(name, "exported port name")
+        if name in self.inputs or name in self.outputs:
+            raise WiringError(f"diagram '{self.name}': port '{name}' exported twice")
+        src = self._port(source, "output")
+        port = Port(self, name, "output", src.shape, src.unit, description or src.description,
+                    None, None, len(self.outputs))
+        self.outputs._add(port)
+        self._exported_outputs[name] = src
+        return port
+
+    # -- inspection -----------------------------------------------------------
+    @property
+    def connections(self) -> list[tuple[str, str]]:
+        """Every wire as ``("block.output", "block.input")``."""
+        return [(s.full_name, d.full_name) for d, s in self._driver.items()]
+
+    def build(self) -> Any:
+        """Check the wiring and return the flattened, scheduled :class:`BuiltDiagram`."""
+        from .build import build_diagram
+
+        return build_diagram(self)
+
+    def __repr__(self) -> str:
+        return (f"<Diagram '{self.name}': {len(self.blocks)} blocks, "
+                f"{len(self._driver)} wires>")
+

@@ -1,0 +1,374 @@
+"""The scheduler: run a diagram through time.
+
+Step semantics
+--------------
+Let ``T = {t_1 < t_2 < ...}`` be the union of every sampled block's update
+times in ``[t_start, t_final]`` (``offset + k * period``, and explicit event
+times; times closer than ``1e-9 * max(1, |t|)`` are merged).  With ``x`` the
+continuous state of all blocks and ``xd`` the discrete states::
+
+    t = t_start; x = x0; xd = xd0
+    loop:
+        if t in T:                          # discrete update / scheduled event
+            y = outputs(t, x, xd)           # every block sees the values just before
+            for every block b due at t:     # all read the same y ...
+                new[b] = b.update(t, ..., y)
+            commit all new[b] at once       # ... and are committed together
+                                            # (a Hybrid block may reset its x too)
+        log(t, outputs(t, x, xd))           # the log shows values just after
+        if t == t_final: stop
+        t_next = min(next time in T, t_final)
+        integrate x from t to t_next with xd held constant (zero-order hold)
+        t = t_next
+
+``outputs`` evaluates the output groups in the order found when the diagram
+was built (every direct-feedthrough input before the output that needs it);
+``dx/dt`` is then each continuous block's ``derivative`` at those values.
+Between two times of ``T`` the continuous solver sees a smooth right-hand
+side: a discrete output changes only at its update times, exactly.
+
+Solvers
+-------
+``"rk4"``
+    classical fixed-step Runge-Kutta.  Each interval between update times is
+    cut into ``ceil(length / dt)`` equal steps, so steps land exactly on the
+    update times; with ``dt`` dividing the sample periods every step is ``dt``.
+    The log has a row at every ``log_every``-th step, at every update time
+    and at ``t_final``.
+``"adaptive"``
+    :func:`scipy.integrate.solve_ivp` (``method`` RK45 by default; ``DOP853``,
+    ``Radau``, ``BDF``, ``LSODA`` for stiff loops), restarted at every update
+    time, with ``rtol``, ``atol`` and ``max_step``.  The log has a row at
+    every multiple of ``log_dt`` (or at the solver's own steps when
+    ``log_dt`` is None), at every update time and at ``t_final``.
+
+Non-finite values
+-----------------
+After each step (RK4) or each solver segment (adaptive) the state is
+checked; if any entry is NaN or Inf, the step is re-run with every block's
+outputs and derivatives checked, which finds the first block and port that
+produced it.  The :class:`~admittance.blocks.errors.SimulationError` names
+them, the time and the last finite values, and carries the partial result
+up to the last good time (``err.result``).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from admittance.blocks import __version__
+from admittance.blocks.errors import BlockError, SimulationError
+from scipy.integrate import solve_ivp
+
+from .build import BuiltDiagram
+from .diagram import Diagram
+from .engine import Engine
+from .result import SimulationResult
+
+__all__ = ["simulate"]
+
+
+def _event_times(engine: Engine, t0: float, t1: float) -> list[tuple[float, list[int]]]:
+    pairs: list[tuple[float, int]] = []
+    tol = 1e-9 * max(1.0, abs(t0), abs(t1))
+    for k, leaf in enumerate(engine.discrete_leaves):
+        smp = leaf.block.sampling
+        if smp.period is not None:
+            first = max(0, math.ceil((t0 - smp.offset) / smp.period - 1e-9))
+            last = math.floor((t1 - smp.offset) / smp.period + 1e-9)
+            for i in range(first, last + 1):
+                pairs.append((smp.offset + i * smp.period, k))
+        for te in smp.times:
+            if t0 - tol <= te <= t1 + tol:
+                pairs.append((te, k))
+    pairs.sort()
+    merged: list[tuple[float, list[int]]] = []
+    for te, k in pairs:
+        te = min(max(te, t0), t1)
+        if merged and te - merged[-1][0] <= 1e-9 * max(1.0, abs(te)):
+            if k not in merged[-1][1]:
+                merged[-1][1].append(k)
+        else:
+            merged.append((te, [k]))
+    return merged
+
+
+class _Log:
+    """Rows of signal references; stacked into arrays once, at the end."""
+
+    def __init__(self, engine: Engine):
+        self.engine = engine
+        self.t: list[float] = []
+        self.rows: list[list] = []
+        self.x: list[np.ndarray] = []
+        self.xd: list[list] = []
+        self.events: dict[str, list[float]] = {}
+
+    def add(self, t: float, x: np.ndarray) -> None:
+        self.t.append(t)
+        self.rows.append(self.engine.signals[: self.engine.n_out])
+        self.x.append(x)
+        self.xd.append(list(self.engine.xd))
+
+    def result(self, meta: dict) -> SimulationResult:
+        eng = self.engine
+        built = eng.built
+        signals: dict[str, np.ndarray] = {}
+        n = len(self.t)
+        columns = list(zip(*self.rows)) if n else [()] * eng.n_out
+        for slot in range(eng.n_out):
+            signals[built.slot_names[slot]] = _stack(columns[slot], built.slot_shapes[slot], n)
+        for alias, slot in built.aliases.items():
+            if slot < eng.n_out:
+                signals[alias] = signals[built.slot_names[slot]]
+            else:
+                const = built.constants[slot - eng.n_out]
+                signals[alias] = np.broadcast_to(const, (n, *const.shape)).copy()
+        X = np.array(self.x).reshape(n, eng.nx)
+        states = {}
+        for leaf in built.leaves:
+            if leaf.name in eng.state_slices:
+                states[leaf.name] = X[:, eng.state_slices[leaf.name]].reshape(
+                    n, *leaf.block.state_shape)
+        for k, leaf in enumerate(eng.discrete_leaves):
+            states[leaf.name + ":discrete"] = _stack([r[k] for r in self.xd],
+                                                     leaf.block.discrete_shape, n)
+        events = {name: np.array(ts) for name, ts in self.events.items()}
+        return SimulationResult(np.array(self.t), signals, states, events, meta)
+
+
+def _stack(values: Any, shape: tuple[int, ...], n: int) -> np.ndarray:
+    if n == 0:
+        return np.zeros((0, *shape))
+    return np.array(values, dtype=float).reshape(n, *shape)
+
+
+def simulate(
+    diagram: Diagram | BuiltDiagram,
+    t_final: float,
+    *,
+    t_start: float = 0.0,
+    solver: str = "rk4",
+    dt: float = 1e-3,
+    log_every: int = 1,
+    method: str = "RK45",
+    rtol: float = 1e-6,
+    atol: float = 1e-8,
+    max_step: float = math.inf,
+    log_dt: float | None = None,
+    params: Mapping[str, Any] | None = None,
+    initial_state: Mapping[str, Any] | None = None,
+    initial_discrete: Mapping[str, Any] | None = None,
+) -> SimulationResult:
+    """Simulate a diagram from ``t_start`` to ``t_final``.
+
+    The step semantics, solvers and error handling are described in the
+    module documentation (:mod:`admittance.diagrams.simulator`).
+
+    Parameters
+    ----------
+    diagram
+        A :class:`Diagram` (built here) or a :class:`BuiltDiagram`.
+    t_final, t_start
+        Time span (s).
+    solver
+        ``"rk4"`` (fixed step ``dt``, the default for control loops) or
+        ``"adaptive"`` (scipy ``solve_ivp`` with ``method``, ``rtol``,
+        ``atol``, ``max_step``).
+    dt, log_every
+        RK4 step, and log every ``log_every``-th step.
+    log_dt
+        Adaptive solver: log on this grid (default: at the solver's steps).
+    params
+        Parameter overrides, ``{"block.param": value}``.
+    initial_state, initial_discrete
+        ``{block name: value}`` overrides of the blocks' initial states.
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    WiringError, AlgebraicLoopError
+        When the diagram does not build.
+    SimulationError
+        On a non-finite value or a failed solver step (``err.result`` holds
+        the partial result).
+
+    Examples
+    --------
+    >>> from admittance.blocks import Constant, Integrator
+    >>> from admittance.diagrams import Diagram, simulate
+    >>> d = Diagram("ramp")
+    >>> c, i = d.add(Constant(2.0, name="c"), Integrator(name="i"))
+    >>> d.connect(c.outputs.y, i.inputs.u)
+    >>> float(simulate(d, 1.5, dt=0.25)["i.y"][-1])
+    3.0
+    """
+    built = diagram if isinstance(diagram, BuiltDiagram) else diagram.build()
+    if not (math.isfinite(t_start) and math.isfinite(t_final) and t_final > t_start):
+        raise ValueError(f"need finite t_final > t_start, got t_start={t_start}, "
+                         f"t_final={t_final}")
+    if solver not in ("rk4", "adaptive"):
+        raise ValueError(f"solver must be 'rk4' or 'adaptive', got {solver!r}")
+    if solver == "rk4" and not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be positive and finite, got {dt!r}")
+    if int(log_every) < 1:
+        raise ValueError(f"log_every must be a positive integer, got {log_every!r}")
+    if log_dt is not None and not (math.isfinite(log_dt) and log_dt > 0):
+        raise ValueError(f"log_dt must be positive and finite, got {log_dt!r}")
+
+    engine = Engine(built, params)
+    x = engine.initial_state(initial_state)
+    engine.set_discrete(initial_discrete)
+    events = _event_times(engine, t_start, t_final)
+    log = _Log(engine)
+    meta: dict[str, Any] = {
+        "diagram": built.name, "solver": solver, "t_start": t_start, "t_final": t_final,
+        "version": __version__, "blocks": [leaf.name for leaf in built.leaves],
+        "n_states": engine.nx,
+    }
+    if solver == "rk4":
+        meta.update(dt=dt, log_every=int(log_every))
+    else:
+        meta.update(method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt)
+
+    start = _time.perf_counter()
+    # First evaluation fully checked: shapes, counts and finiteness of every value.
+    engine.checked_rhs(t_start, x)
+    run = _run_rk4 if solver == "rk4" else _run_adaptive
+    try:
+        nfev = run(engine, log, x, t_start, t_final, events, dt=dt, log_every=int(log_every),
+                   method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt)
+    except (SimulationError, BlockError) as err:
+        meta.update(status="failed", error=str(err), wall_time=_time.perf_counter() - start)
+        partial = log.result(meta)
+        if isinstance(err, SimulationError):
+            err.result = partial
+            raise
+        raise SimulationError(str(err), time=log.t[-1] if log.t else t_start,
+                              block=err.block, port=err.port, result=partial) from err
+    meta.update(status="ok", n_evaluations=nfev, wall_time=_time.perf_counter() - start)
+    return log.result(meta)
+
+
+def _do_updates(engine: Engine, log: _Log, t: float, x: np.ndarray, due: list[int]) -> np.ndarray:
+    engine.outputs(t, x)
+    x = engine.update(t, x, due)
+    for k in due:
+        log.events.setdefault(engine.discrete_leaves[k].name, []).append(t)
+    return x
+
+
+def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
+             events: list, *, dt: float, log_every: int, **_: Any) -> int:
+    rhs = engine.rhs
+    marks = [t for t, _ in events]
+    bounds = sorted({t0, t1, *[t for t in marks if t0 < t < t1]})
+    ev = {t: due for t, due in events}
+    step = 0
+    nfev = 0
+    t = t0
+    for seg in range(len(bounds) - 1):
+        ta, tb = bounds[seg], bounds[seg + 1]
+        if ta in ev:
+            x = _do_updates(engine, log, ta, x, ev[ta])
+        n = max(1, math.ceil((tb - ta) / dt - 1e-9))
+        h = (tb - ta) / n
+        for i in range(n):
+            t = ta + i * h
+            k1 = rhs(t, x)
+            if i == 0 or step % log_every == 0:
+                log.add(t, x)
+            k2 = rhs(t + 0.5 * h, x + (0.5 * h) * k1)
+            k3 = rhs(t + 0.5 * h, x + (0.5 * h) * k2)
+            k4 = rhs(t + h, x + h * k3)
+            x_new = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            nfev += 4
+            step += 1
+            if not np.isfinite(x_new).all():
+                _diagnose_rk4(engine, log, t, x, h, x_new)
+            x = x_new
+    if t1 in ev:
+        x = _do_updates(engine, log, t1, x, ev[t1])
+    engine.checked_outputs(t1, x, *_last(log))
+    log.add(t1, x)
+    return nfev + 1
+
+
+def _last(log: _Log) -> tuple[list | None, float | None]:
+    return (log.rows[-1], log.t[-1]) if log.rows else (None, None)
+
+
+def _diagnose_rk4(engine: Engine, log: _Log, t: float, x: np.ndarray, h: float,
+                  x_new: np.ndarray) -> None:
+    last, last_t = _last(log)
+    k1 = engine.checked_rhs(t, x, last, last_t)
+    k2 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k1, last, last_t)
+    k3 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k2, last, last_t)
+    engine.checked_rhs(t + h, x + h * k3, last, last_t)
+    _raise_state(engine, t + h, x, x_new, t)
+
+
+def _raise_state(engine: Engine, t: float, x_good: np.ndarray, x_bad: np.ndarray,
+                 t_good: float) -> None:
+    bad = [i for i in range(len(x_bad)) if not np.isfinite(x_bad[i])]
+    names = ", ".join(engine.locate_state(i) for i in bad[:6])
+    block = engine.locate_state(bad[0]).split("[")[0] if bad else None
+    raise SimulationError(
+        f"the state became non-finite at t = {t:.9g} s ({names}) although every output and "
+        f"derivative was finite: the integration diverged (last finite state at "
+        f"t = {t_good:.9g} s: {np.array2string(x_good, precision=6)}). Reduce the step "
+        "size or use solver='adaptive' with a stiff method", time=t, block=block, port="state")
+
+
+def _run_adaptive(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
+                  events: list, *, method: str, rtol: float, atol: float, max_step: float,
+                  log_dt: float | None, **_: Any) -> int:
+    ev = {t: due for t, due in events}
+    bounds = sorted({t0, t1, *[t for t in ev if t0 < t < t1]})
+    grid = None
+    if log_dt is not None:
+        n = math.floor((t1 - t0) / log_dt + 1e-9)
+        grid = t0 + log_dt * np.arange(n + 1)
+    nfev = 0
+    for seg in range(len(bounds) - 1):
+        ta, tb = bounds[seg], bounds[seg + 1]
+        if ta in ev:
+            x = _do_updates(engine, log, ta, x, ev[ta])
+        t_eval = None
+        if grid is not None:
+            inside = grid[(grid >= ta) & (grid < tb - 1e-12 * max(1.0, abs(tb)))]
+            t_eval = np.concatenate([inside if len(inside) and inside[0] == ta
+                                     else np.r_[ta, inside], [tb]])
+        sol = solve_ivp(engine.rhs, (ta, tb), x, method=method, t_eval=t_eval, rtol=rtol,
+                        atol=atol, max_step=max_step)
+        nfev += sol.nfev
+        ys = sol.y.T
+        finite = np.isfinite(ys).all(axis=1)
+        n_good = len(finite) if finite.all() else int(np.argmin(finite))
+        for ti, yi in zip(sol.t[: min(n_good, len(sol.t) - 1)], ys[: n_good]):
+            engine.outputs(ti, yi)
+            log.add(float(ti), yi)
+        if not sol.success or n_good < len(finite):
+            t_bad = float(sol.t[-1]) if sol.t.size else ta
+            last, last_t = _last(log)
+            if log.x:
+                engine.checked_rhs(last_t, log.x[-1], last, last_t)
+            raise SimulationError(
+                f"solve_ivp ({method}) failed between t = {ta:.9g} and {tb:.9g} s near "
+                f"t = {t_bad:.9g} s: {sol.message}; every block's outputs and derivatives "
+                f"were finite at the last logged time t = {last_t}. A stiff loop needs "
+                "method='BDF' or 'Radau' or 'LSODA'; a diverging one needs other gains",
+                time=t_bad, result=None)
+        x = ys[-1]
+    if t1 in ev:
+        x = _do_updates(engine, log, t1, x, ev[t1])
+    engine.checked_outputs(t1, x, *_last(log))
+    log.add(t1, x)
+    return nfev
