@@ -1,0 +1,216 @@
+"""Speed of the engine on the reference loop, against python-control and a monolithic RHS.
+
+Run ``python tests/benchmarks/reference_loop.py [--runs N]``.  All three
+implementations integrate the same five functions (``reference_model.py``)
+with scipy ``solve_ivp`` RK45, rtol 1e-6, atol 1e-8, output every 10 ms, in
+this one process; the script prints each median wall time, the evaluations
+made, the time per evaluation and the ratios, then the engine's fixed-step
+RK4 (1 ms) figure.  It exits non-zero if any run disagrees with the
+reference answers (``q(10)`` within 1e-6; max observer error on [2, 10] s
+within 1e-6 of 9.9043e-4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import control as ct
+import numpy as np
+from scipy.integrate import solve_ivp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import reference_model as rm
+from admittance.blocks import Continuous, Function, Source
+from admittance.diagrams import Diagram, simulate
+
+
+# -- the loop as engine blocks, wrapping the same functions --------------------
+class Reference(Source):
+    def __init__(self):
+        super().__init__("reference")
+        self.add_output("q_r", 2, unit="rad")
+
+    def output(self, t, p, xp):
+        return rm.reference(t)
+
+
+class Environment(Function):
+    def __init__(self):
+        super().__init__("environment")
+        self.add_input("q", 2, unit="rad")
+        self.add_input("qd", 2, unit="rad/s")
+        self.add_output("tau_ext", 2, unit="N m")
+
+    def output(self, t, u, p, xp):
+        return rm.environment(u[0], u[1])
+
+
+class Controller(Function):
+    def __init__(self):
+        super().__init__("controller")
+        for name, unit in (("q_r", "rad"), ("q", "rad"), ("qd", "rad/s"), ("tau_hat", "N m")):
+            self.add_input(name, 2, unit=unit)
+        self.add_output("tau", 2, unit="N m")
+
+    def output(self, t, u, p, xp):
+        return rm.controller(*u)
+
+
+class Robot(Continuous):
+    def __init__(self):
+        super().__init__("robot")
+        self.add_input("tau", 2, unit="N m")
+        self.add_input("tau_ext", 2, unit="N m")
+        self.add_output("q", 2, unit="rad", feedthrough=())
+        self.add_output("qd", 2, unit="rad/s", feedthrough=())
+        self.declare_state(4, rm.X0[:4])
+
+    def output(self, t, x, u, p, xp):
+        return x[:2], x[2:]
+
+    def derivative(self, t, x, u, p, xp):
+        return rm.robot_deriv(x, u[0], u[1])
+
+
+class Observer(Continuous):
+    def __init__(self):
+        super().__init__("observer")
+        self.add_input("q", 2, unit="rad")
+        self.add_input("qd", 2, unit="rad/s")
+        self.add_input("tau", 2, unit="N m")
+        self.add_output("tau_hat", 2, unit="N m", feedthrough=())
+        self.declare_state(4, 0.0)
+
+    def output(self, t, x, u, p, xp):
+        return x[2:]
+
+    def derivative(self, t, x, u, p, xp):
+        return rm.observer_deriv(x, u[0], u[1], u[2])
+
+
+def build_engine_diagram() -> Diagram:
+    d = Diagram("reference_loop")
+    ref, env, ctrl, rob, obs = d.add(Reference(), Environment(), Controller(), Robot(),
+                                     Observer())
+    d.connect(ref.outputs.q_r, ctrl.inputs.q_r)
+    for sink in (env, ctrl, obs):
+        d.connect(rob.outputs.q, sink.inputs.q)
+        d.connect(rob.outputs.qd, sink.inputs.qd)
+    d.connect(obs.outputs.tau_hat, ctrl.inputs.tau_hat)
+    d.connect(ctrl.outputs.tau, rob.inputs.tau)
+    d.connect(ctrl.outputs.tau, obs.inputs.tau)
+    d.connect(env.outputs.tau_ext, rob.inputs.tau_ext)
+    return d
+
+
+# -- the three implementations -------------------------------------------------
+def run_engine(built, solver="adaptive"):
+    if solver == "adaptive":
+        res = simulate(built, rm.T_END, solver="adaptive", method="RK45", rtol=rm.RTOL,
+                       atol=rm.ATOL, log_dt=0.01)
+    else:
+        res = simulate(built, rm.T_END, solver="rk4", dt=1e-3, log_every=10)
+    return (res.t, res["robot.q"], res["robot.qd"], res["observer.tau_hat"],
+            res.meta["n_evaluations"])
+
+
+def run_monolithic():
+    sol = solve_ivp(rm.monolithic_rhs, (0.0, rm.T_END), rm.X0, method="RK45", rtol=rm.RTOL,
+                    atol=rm.ATOL, t_eval=rm.T_OUT)
+    return sol.t, sol.y[0:2].T, sol.y[2:4].T, sol.y[6:8].T, sol.nfev
+
+
+CONTROL_CALLS = [0]  # evaluations of python-control's closed loop (counted in the robot)
+
+
+def vec(name):
+    return [f"{name}[0]", f"{name}[1]"]
+
+
+def build_control():
+    ref = ct.nlsys(None, lambda t, x, u, p: rm.reference(t), inputs=0, outputs=vec("qr"),
+                   name="reference")
+    env = ct.nlsys(None, lambda t, x, u, p: rm.environment(u[0:2], u[2:4]),
+                   inputs=vec("q") + vec("qd"), outputs=vec("tau_ext"), name="environment")
+    ctrl = ct.nlsys(None, lambda t, x, u, p: rm.controller(u[0:2], u[2:4], u[4:6], u[6:8]),
+                    inputs=vec("qr") + vec("q") + vec("qd") + vec("tau_hat"),
+                    outputs=vec("tau"), name="controller")
+    def robot_upd(t, x, u, p):
+        CONTROL_CALLS[0] += 1
+        return rm.robot_deriv(x, u[0:2], u[2:4])
+
+    robot = ct.nlsys(robot_upd, None,
+                     states=vec("q") + vec("qd"), inputs=vec("tau") + vec("tau_ext"),
+                     outputs=vec("q") + vec("qd"), name="robot")
+    obs = ct.nlsys(lambda t, x, u, p: rm.observer_deriv(x, u[0:2], u[2:4], u[4:6]),
+                   lambda t, x, u, p: x[2:4], states=vec("p_hat") + vec("tau_hat_s"),
+                   inputs=vec("q") + vec("qd") + vec("tau"), outputs=vec("tau_hat"),
+                   name="observer")
+    return ct.interconnect([ref, env, ctrl, robot, obs], inputs=[],
+                           outputs=vec("q") + vec("qd") + vec("tau_hat"), name="closed_loop")
+
+
+def run_control(sys_):
+    x0 = np.zeros(sys_.nstates)
+    x0[sys_.state_labels.index("robot_q[0]")] = rm.X0[0]
+    x0[sys_.state_labels.index("robot_q[1]")] = rm.X0[1]
+    CONTROL_CALLS[0] = 0
+    resp = ct.input_output_response(sys_, rm.T_OUT, 0, x0, solve_ivp_method="RK45",
+                                    solve_ivp_kwargs=dict(rtol=rm.RTOL, atol=rm.ATOL))
+    y = resp.outputs.T
+    return resp.time, y[:, 0:2], y[:, 2:4], y[:, 4:6], CONTROL_CALLS[0]
+
+
+def timed(fn, runs):
+    out = fn()  # warm-up
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def check(name, out):
+    q_final, err = rm.metrics(*out[:4])
+    dq = float(np.max(np.abs(q_final - rm.Q_FINAL)))
+    de = abs(err - rm.MAX_OBS_ERR_2_10)
+    ok = dq < 1e-6 and de < 1e-6
+    print(f"  {name:34s} |q(10) - ref| = {dq:.1e}, max obs err [2,10] = {err:.5e} "
+          f"({'agrees' if ok else 'DISAGREES'})")
+    return ok
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=7, help="timed runs per implementation")
+    args = ap.parse_args(argv)
+    built = build_engine_diagram().build()
+    csys = build_control()
+    rows = []
+    for name, fn in (("monolithic numpy RHS, RK45", run_monolithic),
+                     ("python-control interconnect, RK45", lambda: run_control(csys)),
+                     ("admittance engine, RK45", lambda: run_engine(built)),
+                     ("admittance engine, RK4 1 ms", lambda: run_engine(built, "rk4"))):
+        med, out = timed(fn, args.runs)
+        rows.append((name, med, out))
+    base, ctl = rows[0][1], rows[1][1]
+    print(f"reference loop, 10 s simulated, median of {args.runs} runs "
+          f"(numpy {np.__version__}, python-control {ct.__version__})")
+    print(f"  {'implementation':34s} {'median':>10s} {'evals':>7s} {'us/eval':>8s} "
+          f"{'/monolithic':>11s} {'/control':>9s}")
+    for name, med, out in rows:
+        print(f"  {name:34s} {med * 1e3:8.1f} ms {out[4]:7d} {med / out[4] * 1e6:8.1f} "
+              f"{med / base:11.2f} {med / ctl:9.3f}")
+    ok = all([check(name, out) for name, _, out in rows])
+    engine_ratio = rows[2][1] / ctl
+    print(f"engine / python-control (RK45): {engine_ratio:.3f}  (bar: <= 0.5)")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
