@@ -73,14 +73,17 @@ class LinearSystem(Continuous):
             if not np.all(np.isfinite(M)):
                 raise BlockError(f"{label} has non-finite entries", block=name)
         self.add_input("u", (m,), description="input vector")
+        self.direct = bool(np.any(D))  # structure, fixed at construction
         self.add_output("y", (pn,), description="output vector",
-                        feedthrough=None if np.any(D) else ())
+                        feedthrough=None if self.direct else ())
         self.declare_state((n,), np.zeros(n) if initial is None else initial)
         for label, M in zip("ABCD", (A, B, C, D)):
             self.add_parameter(label, M)
 
     def output(self, t, x, u, p, xp):
-        return p.C @ x + p.D @ u[0]
+        if self.direct:
+            return p.C @ x + p.D @ u[0]
+        return p.C @ x  # must not read u: it may not be computed yet
 
     def derivative(self, t, x, u, p, xp):
         return p.A @ x + p.B @ u[0]

@@ -90,7 +90,10 @@ class Engine:
         self.discrete_leaves = [leaf for leaf in built.leaves
                                 if leaf.block.category in ("discrete", "hybrid")]
         dindex = {leaf.index: k for k, leaf in enumerate(self.discrete_leaves)}
-        self.signals: list[Any] = [None] * built.n_outputs + list(built.constants)
+        # Zeros until first computed: an output group split from its block
+        # (mixed feedthrough) may be handed inputs not yet evaluated this pass.
+        self.signals: list[Any] = [np.zeros(shape) for shape in
+                                   built.slot_shapes[: built.n_outputs]] + list(built.constants)
         self.n_out = built.n_outputs
 
         # one tuple per output group, in evaluation order

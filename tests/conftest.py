@@ -1,0 +1,24 @@
+"""Test configuration shared by the whole suite."""
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")
+
+# The suite must never "pass" by running nothing.  Pytest's exit code 5 (no
+# tests collected) becomes a failure here instead of being hidden by the CI
+# script, and a full run (no paths or -k given) that collects fewer tests than
+# the suite has fails too: a lost test folder or a broken import shows up red.
+MIN_TESTS_FULL_RUN = 100
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    config = session.config
+    full_run = (config.args_source == pytest.Config.ArgsSource.TESTPATHS
+                and not config.option.keyword and not config.option.markexpr)
+    too_few = full_run and session.testscollected < MIN_TESTS_FULL_RUN
+    if exitstatus == pytest.ExitCode.NO_TESTS_COLLECTED or too_few:
+        config.get_terminal_writer().line(
+            f"ERROR: {session.testscollected} tests collected; the full suite has at least "
+            f"{MIN_TESTS_FULL_RUN}. Is the tests folder complete and importable?", red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
