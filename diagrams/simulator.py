@@ -307,6 +307,11 @@ def _last(log: _Log) -> tuple[list | None, float | None]:
 
 def _diagnose_rk4(engine: Engine, log: _Log, t: float, x: np.ndarray, h: float,
                   x_new: np.ndarray) -> None:
+    # The row logged at the start of this step may already hold the first
+    # non-finite output: drop it, so the partial result is finite throughout.
+    if log.t and log.t[-1] == t and not all(np.all(np.isfinite(v)) for v in log.rows[-1]):
+        for column in (log.t, log.rows, log.x, log.xd):
+            column.pop()
     last, last_t = _last(log)
     k1 = engine.checked_rhs(t, x, last, last_t)
     k2 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k1, last, last_t)

@@ -3,8 +3,6 @@
 import control as ct
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
-
 from admittance.blocks import (
     Constant,
     Continuous,
@@ -17,6 +15,7 @@ from admittance.blocks import (
     Sum,
 )
 from admittance.diagrams import Diagram, simulate
+from scipy.integrate import solve_ivp
 
 
 def test_integrator_of_a_constant_is_a_ramp():
