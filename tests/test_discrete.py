@@ -76,7 +76,7 @@ def test_sampled_pi_on_a_continuous_plant_matches_the_hand_written_loop():
     # hand-written: exact discretization of x' = -x + u over one period
     a = math.exp(-T)
     x, integ, ys, us = 0.0, 0.0, [], []
-    for _k in range(int(round(3.0 / T))):
+    for _k in range(round(3.0 / T)):
         e = r - x
         u = kp * e + ki * integ
         integ += T * e

@@ -96,7 +96,7 @@ def test_mixed_feedthrough_in_a_loop_is_not_a_false_algebraic_loop(make):
     # state -> (gain -1) -> u is a loop through the non-feedthrough output only
     d = Diagram("outer")
     s = d.add(make())
-    k = d.add(Gain(-1.0, name="k"))
+    d.add(Gain(-1.0, name="k"))
     scope = d.add(Logger(name="scope"))
     name = s.name
     d.connect(f"{name}.state", "k.u")
