@@ -19,6 +19,7 @@ from .block import (
     Source,
 )
 from .constant import Constant
+from .environment import CartesianWall, JointDampingStiffness, JointMassDampingStiffness
 from .errors import (
     AdmittanceError,
     AlgebraicLoopError,
@@ -32,12 +33,15 @@ from .gain import Gain
 from .integrator import Integrator
 from .logger import Logger
 from .product import Product
+from .robot import Robot
+from .robot_model import ArmModel, ArmParameters, generate_arm_model
 from .sampled import SampledFunction, ZeroOrderHold
 from .saturation import Saturation
 from .signal import Signal, Sine
 from .state_space import LinearSystem
 from .step import Step
 from .sum import Sum
+from .trajectory import DesiredTrajectory
 
 try:
     __version__ = version("admittance")
@@ -47,23 +51,30 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 __all__ = [
     "AdmittanceError",
     "AlgebraicLoopError",
+    "ArmModel",
+    "ArmParameters",
     "Block",
     "BlockDefinitionError",
     "BlockError",
     "BlockEvaluation",
+    "CartesianWall",
     "Constant",
     "Continuous",
+    "DesiredTrajectory",
     "Discrete",
     "Function",
     "Gain",
     "Hybrid",
     "Integrator",
+    "JointDampingStiffness",
+    "JointMassDampingStiffness",
     "LinearSystem",
     "Logger",
     "Parameters",
     "Port",
     "PortMap",
     "Product",
+    "Robot",
     "SampledFunction",
     "Saturation",
     "Signal",
@@ -76,4 +87,5 @@ __all__ = [
     "WiringError",
     "ZeroOrderHold",
     "evaluate_block",
+    "generate_arm_model",
 ]

@@ -242,7 +242,7 @@ class JointMassDampingStiffness(Function):
     >>> q = np.array([0.5, 0.3])
     >>> tau = env.params["model"].G(q) + (q - 0.3)
     >>> ev = evaluate_block(env, inputs={"q": q, "qd": [0.0, 0.0], "tau": tau})
-    >>> ev["tau_ext"].round(12), ev["qdd"].round(12)
+    >>> ev["tau_ext"].round(12) + 0.0, ev["qdd"].round(12) + 0.0    # + 0.0: no -0.
     (array([0.2, 0. ]), array([0., 0.]))
     """
 

@@ -1,0 +1,26 @@
+"""Sphinx configuration of the admittance documentation."""
+
+from importlib.metadata import version as _version
+
+project = "admittance"
+author = "admittance developers"
+release = _version("admittance")
+version = ".".join(release.split(".")[:2])
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",
+]
+napoleon_google_docstring = False
+napoleon_numpy_docstring = True
+napoleon_use_rtype = False
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+autodoc_default_options = {"members": True, "show-inheritance": False}
+nitpicky = False
+exclude_patterns = ["_build"]
+html_theme = "alabaster"
+html_static_path = ["_static"]
+html_theme_options = {"description": "Block-diagram control toolbox", "fixed_sidebar": True}
