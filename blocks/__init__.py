@@ -32,6 +32,7 @@ from .evaluate import BlockEvaluation, evaluate_block
 from .gain import Gain
 from .integrator import Integrator
 from .logger import Logger
+from .pd_gravity import PDGravity
 from .product import Product
 from .robot import Robot
 from .robot_model import ArmModel, ArmParameters, generate_arm_model
@@ -70,6 +71,7 @@ __all__ = [
     "JointMassDampingStiffness",
     "LinearSystem",
     "Logger",
+    "PDGravity",
     "Parameters",
     "Port",
     "PortMap",

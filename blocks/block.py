@@ -358,6 +358,29 @@ class Block:
         check_name(name, "parameter name")
         self.params[name] = value
 
+    def check_parameter(self, name: str, value: Any) -> Any:
+        """Validate and normalise a parameter value given to the simulator.
+
+        The default keeps numeric parameters in the shape the block was built
+        with (broadcasting a scalar, refusing another shape or non-finite
+        entries); blocks whose parameters obey more rules (a positive gain, a
+        symmetric stiffness) override this and call ``super()``.
+        """
+        old = self.params[name]
+        if not isinstance(old, np.ndarray):
+            return value
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != old.shape:
+            try:
+                arr = np.broadcast_to(arr, old.shape).copy()
+            except ValueError:
+                raise BlockError(f"parameter '{name}' has shape {arr.shape}; the block was "
+                                 f"built with shape {old.shape}", block=self.name) from None
+        if not np.all(np.isfinite(arr)):
+            raise BlockError(f"parameter '{name}' has non-finite entries: {arr}",
+                             block=self.name)
+        return arr
+
     def declare_state(self, shape: Any, initial: Any = 0.0) -> None:
         """Declare the continuous state (one array of ``shape``) and its initial value."""
         if self.category not in ("continuous", "hybrid"):

@@ -29,8 +29,9 @@ from .robot_model import ArmModel
 __all__ = ["CartesianWall", "JointDampingStiffness", "JointMassDampingStiffness"]
 
 
-def _infer_joints(values: dict[str, Any], n: int | None, block: str) -> int:
-    """The number of joints implied by the shapes of ``values`` (and by ``n``, if given)."""
+def _infer_joints(values: dict[str, Any], n: int | None, block: str, n_from: str = "n") -> int:
+    """The number of joints implied by the shapes of ``values`` (and by ``n``, if given;
+    ``n_from`` names where ``n`` comes from in the error message)."""
     found: dict[str, int] = {}
     for what, value in values.items():
         shape = np.shape(value)
@@ -43,7 +44,7 @@ def _infer_joints(values: dict[str, Any], n: int | None, block: str) -> int:
         if not isinstance(n, (int, np.integer)) or n < 1:
             raise BlockError(f"parameter 'n' must be a positive integer, got {n!r}",
                              block=block)
-        found = {"n": int(n), **found}
+        found = {n_from: int(n), **found}
     sizes = set(found.values())
     if len(sizes) > 1:
         text = ", ".join(f"{k} -> {v}" for k, v in found.items())
@@ -166,6 +167,14 @@ class JointDampingStiffness(Function):
                                                      symmetric=True))
         self.add_parameter("q0", joint_vector(q0, n, "q0", block))
 
+    def check_parameter(self, name: str, value: Any) -> Any:
+        """Overrides of the coefficients obey the constructor's rules (e.g. ``0.5`` is
+        ``0.5 I``; a negative stiffness is refused)."""
+        if name in ("mass", "damping", "stiffness"):
+            n = self.params[name].shape[0]
+            return _coefficient(value, n, name, self.name, symmetric=name != "damping")
+        return super().check_parameter(name, value)
+
     def output(self, t, u, p, xp):
         q, qd = u
         return p.damping @ qd + p.stiffness @ (q - p.q0)
@@ -252,7 +261,7 @@ class JointMassDampingStiffness(Function):
         block = self.name
         model = check_model(model, block)
         n = _infer_joints({"mass": mass, "damping": damping, "stiffness": stiffness, "q0": q0},
-                          model.n, block)
+                          model.n, block, "model")
         self.add_input("q", n, unit="rad", description="joint angles")
         self.add_input("qd", n, unit="rad/s", description="joint velocities")
         self.add_input("tau", n, unit="N m", description="the robot's actuator torque")
@@ -268,7 +277,16 @@ class JointMassDampingStiffness(Function):
         self.add_parameter("stiffness", _coefficient(stiffness, n, "stiffness", block,
                                                      symmetric=True))
         self.add_parameter("q0", joint_vector(q0, n, "q0", block))
+
         self.add_parameter("model", model)
+
+    def check_parameter(self, name: str, value: Any) -> Any:
+        """Overrides of the coefficients obey the constructor's rules (e.g. ``0.5`` is
+        ``0.5 I``; a negative stiffness is refused)."""
+        if name in ("mass", "damping", "stiffness"):
+            n = self.params[name].shape[0]
+            return _coefficient(value, n, name, self.name, symmetric=name != "damping")
+        return super().check_parameter(name, value)
 
     def output(self, t, u, p, xp):
         q, qd, tau, tau_other = u

@@ -45,7 +45,7 @@ def block_parameters(block: Block, overrides: Mapping[str, Any] | None = None) -
                 f"has no parameter '{key}' (its parameters: {', '.join(values) or 'none'})",
                 block=block.name,
             )
-        values[key] = value
+        values[key] = block.check_parameter(key, value)
     return Parameters(values)
 
 

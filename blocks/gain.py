@@ -46,7 +46,7 @@ class Gain(Function):
         if self.matrix:
             if shape is not None and tuple(np.atleast_1d(shape)) != (k.shape[1],):
                 raise BlockError(f"a matrix gain of shape {k.shape} takes inputs of shape "
-                                 f"({k.shape[1]},), not {shape}", block=name)
+                                 f"({k.shape[1]},), not {shape}", block=self.name)
             shape_in, shape_out = (k.shape[1],), (k.shape[0],)
         else:
             shape_in = k.shape if shape is None else shape
@@ -54,7 +54,7 @@ class Gain(Function):
                 shape_out = np.broadcast_shapes(k.shape, np.shape(np.empty(shape_in)))
             except ValueError:
                 raise BlockError(f"gain of shape {k.shape} does not broadcast with inputs "
-                                 f"of shape {shape_in}", block=name) from None
+                                 f"of shape {shape_in}", block=self.name) from None
         self.add_input("u", shape_in, unit=unit_in)
         self.add_output("y", shape_out, unit=unit_out)
         self.add_parameter("k", k)

@@ -34,7 +34,7 @@ class Product(Function):
         super().__init__(name)
         if not ops or any(c not in "*/" for c in ops):
             raise BlockError(f"ops must be a non-empty string of '*' and '/', got {ops!r}",
-                             block=name)
+                             block=self.name)
         for i, c in enumerate(ops):
             self.add_input(f"u{i}", shape, description="factor" if c == "*" else "divisor")
         self.add_output("y", shape)

@@ -77,6 +77,8 @@ class ArmParameters:
         Direction of gravity in the plane, normalised on construction.  The
         default ``(0, -1)`` means the arm moves in a vertical plane.
 
+    Notes
+    -----
     All sequences are stored as tuples of floats; invalid values raise
     :class:`ValueError` naming the parameter, the index and the allowed range.
 
@@ -165,11 +167,12 @@ class _Evaluator:
     shared, so one evaluator is not re-entrant (not thread-safe).
     """
 
-    def __init__(self, fn: ca.Function) -> None:
+    def __init__(self, fn: ca.Function, matrix: bool = False) -> None:
         self._args = [np.zeros(fn.size1_in(i)) for i in range(fn.n_in())]
         rows, cols = fn.size_out(0)
-        # Vectors come back 1-D; matrices column-major, as casadi writes them.
-        self._out = np.zeros(rows) if cols == 1 else np.zeros((rows, cols), order="F")
+        # Vectors come back 1-D; matrices (also n x 1 ones, e.g. M of a
+        # one-link arm) 2-D, column-major as casadi writes them.
+        self._out = np.zeros((rows, cols), order="F") if matrix else np.zeros(rows)
         self._buf, self._eval = fn.buffer()
         for i, arg in enumerate(self._args):
             self._buf.set_arg(i, memoryview(arg))
@@ -297,7 +300,7 @@ class ArmModel:
             self.functions[name] = fn = ca.Function(
                 name, [self.symbols[a] for a in args], [ca.densify(expr)], list(args), [name]
             )
-            self._fast[name] = _Evaluator(fn)
+            self._fast[name] = _Evaluator(fn, matrix=name in ("M", "C", "J", "J_pose"))
 
     def __repr__(self) -> str:
         return f"ArmModel(n={self.n}, params={self.params!r})"

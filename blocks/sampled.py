@@ -84,7 +84,7 @@ class SampledFunction(Discrete):
                  name: str | None = None):
         super().__init__(name)
         if not callable(function):
-            raise BlockError("function must be callable", block=name)
+            raise BlockError("function must be callable", block=self.name)
         for key, sh in inputs.items():
             self.add_input(key, sh)
         port = self.add_output("y", shape, feedthrough=())

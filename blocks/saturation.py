@@ -37,7 +37,7 @@ class Saturation(Function):
         lower = np.broadcast_to(np.asarray(lower, dtype=float), port.shape).copy()
         upper = np.broadcast_to(np.asarray(upper, dtype=float), port.shape).copy()
         if np.any(lower > upper):
-            raise BlockError(f"lower limit {lower} exceeds upper limit {upper}", block=name)
+            raise BlockError(f"lower limit {lower} exceeds upper limit {upper}", block=self.name)
         self.add_parameter("lower", lower)
         self.add_parameter("upper", upper)
 

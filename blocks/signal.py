@@ -73,7 +73,7 @@ class Signal(Source):
         super().__init__(name)
         if not callable(function):
             raise BlockError(f"function must be callable, got {type(function).__name__}",
-                             block=name)
+                             block=self.name)
         if shape is None:
             shape = np.shape(function(0.0))
         self.add_output("y", shape, unit=unit, description="signal from a callable")

@@ -52,26 +52,26 @@ class LinearSystem(Continuous):
                 sys = ct.ss(A)
             except Exception as exc:  # python-control raises several types here
                 raise BlockError(f"cannot convert {type(A).__name__} to a state space: {exc}",
-                                 block=name) from exc
+                                 block=self.name) from exc
             if sys.isdtime(strict=True):
                 raise BlockError(
                     f"the system is discrete-time (dt = {sys.dt}); LinearSystem is "
                     "continuous-time: convert it with control.d2c, or sample a "
-                    "continuous model with a ZeroOrderHold", block=name)
+                    "continuous model with a ZeroOrderHold", block=self.name)
             A, B, C, D = sys.A, sys.B, sys.C, sys.D
         A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D))
         n = A.shape[0]
         if A.shape != (n, n) or n == 0:
             raise BlockError(f"A must be square and non-empty, got shape {A.shape} "
-                             "(a system without state is a Gain)", block=name)
+                             "(a system without state is a Gain)", block=self.name)
         m, pn = B.shape[1], C.shape[0]
         for label, M, want in (("B", B, (n, m)), ("C", C, (pn, n)), ("D", D, (pn, m))):
             if M.shape != want:
                 raise BlockError(f"{label} has shape {M.shape}, expected {want} for A of "
-                                 f"shape {A.shape}", block=name)
+                                 f"shape {A.shape}", block=self.name)
         for label, M in zip("ABCD", (A, B, C, D)):
             if not np.all(np.isfinite(M)):
-                raise BlockError(f"{label} has non-finite entries", block=name)
+                raise BlockError(f"{label} has non-finite entries", block=self.name)
         self.add_input("u", (m,), description="input vector")
         self.direct = bool(np.any(D))  # structure, fixed at construction
         self.add_output("y", (pn,), description="output vector",

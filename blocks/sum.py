@@ -38,10 +38,10 @@ class Sum(Function):
         super().__init__(name)
         if not signs or any(c not in "+-" for c in signs):
             raise BlockError(f"signs must be a non-empty string of '+' and '-', got {signs!r}",
-                             block=name)
+                             block=self.name)
         names = [f"u{i}" for i in range(len(signs))] if names is None else list(names)
         if len(names) != len(signs):
-            raise BlockError(f"{len(signs)} signs but {len(names)} input names", block=name)
+            raise BlockError(f"{len(signs)} signs but {len(names)} input names", block=self.name)
         for n, s in zip(names, signs):
             self.add_input(n, shape, unit=unit, description=f"summed with sign {s}")
         self.add_output("y", shape, unit=unit)

@@ -367,3 +367,14 @@ def test_hypothesis_mass_matrix_and_dynamics(q, qd) -> None:
 
 
 _TABLE1 = ArmModel(ArmParameters.table1())
+
+
+def test_one_link_arm_returns_matrices_as_matrices():
+    one = ArmModel(ArmParameters([2.0], [0.2], [0.1], [0.027]))
+    assert one.M([0.1]).shape == (1, 1)
+    assert one.C([0.1], [0.2]).shape == (1, 1)
+    assert one.J([0.1]).shape == (2, 1)
+    assert one.J_pose([0.1]).shape == (3, 1)
+    assert one.G([0.1]).shape == (1,)
+    # a pendulum: M = m lc^2 + I
+    assert one.M([0.3])[0, 0] == pytest.approx(2.0 * 0.1**2 + 0.027, rel=1e-14)

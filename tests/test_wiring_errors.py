@@ -216,3 +216,28 @@ def test_parameter_and_initial_state_overrides_are_checked():
         simulate(d, 1.0, params={"x.value": 3.0})
     with pytest.raises(BlockError, match="initial states given for blocks.*'c'"):
         simulate(d, 1.0, initial_state={"c": 1.0})
+
+
+def test_parameter_overrides_keep_shape_and_obey_block_rules():
+    from admittance.blocks import JointDampingStiffness
+    from admittance.diagrams import simulate
+
+    d = Diagram()
+    d.add(Gain([1.0, 2.0], name="k"), Constant([1.0, 1.0], name="c"))
+    d.connect("c.y", "k.u")
+    res = simulate(d, 0.01, dt=0.01, params={"k.k": 3.0})  # a scalar broadcasts
+    np.testing.assert_array_equal(res["k.y"][-1], [3.0, 3.0])
+    with pytest.raises(BlockError, match=r"block 'k'.*parameter 'k' has shape \(3,\)"):
+        simulate(d, 0.01, params={"k.k": [1.0, 2.0, 3.0]})
+    with pytest.raises(BlockError, match="non-finite"):
+        simulate(d, 0.01, params={"k.k": [np.nan, 1.0]})
+
+    e = Diagram()
+    e.add(JointDampingStiffness(0.01, 1.0, q0=[0.3, 0.0], name="env"),
+          Constant([0.0, 0.0], name="q"))
+    e.connect("q.y", "env.q")
+    e.connect("q.y", "env.qd")
+    res = simulate(e, 0.01, dt=0.01, params={"env.stiffness": 2.0})  # means 2 I
+    np.testing.assert_allclose(res["env.tau_ext"][-1], [-0.6, 0.0])
+    with pytest.raises(BlockError, match="'env'.*stiffness"):
+        simulate(e, 0.01, params={"env.stiffness": -1.0})

@@ -1,0 +1,33 @@
+"""The ``admittance`` command."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from admittance.analysis.cli import main
+from admittance.diagrams import load_result
+
+
+def test_example_writes_plot_and_result(tmp_path, capsys):
+    assert main(["example", "--out", str(tmp_path), "--t-final", "0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "wall time" in out and "max |q - q_d|" in out
+    png, npz = tmp_path / "example.png", tmp_path / "example.npz"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    res = load_result(npz)
+    assert res.t[-1] == 0.5 and res["robot.q"].shape == (501, 2)
+    np.testing.assert_allclose(res["robot.q"][0], [2.6, -2.6])
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (npz.stat().st_mode & 0o777) == (0o666 & ~umask)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["example.npz", "example.png"]
+
+
+def test_console_script_is_installed_and_rejects_bad_arguments():
+    proc = subprocess.run([sys.executable, "-m", "admittance.analysis.cli", "example",
+                           "--dt", "-1"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "must be positive" in proc.stderr
+    with pytest.raises(SystemExit):
+        main(["nonsense"])
