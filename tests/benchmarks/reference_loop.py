@@ -5,7 +5,8 @@ implementations integrate the same five functions (``reference_model.py``)
 with scipy ``solve_ivp`` RK45, rtol 1e-6, atol 1e-8, output every 10 ms, in
 this one process; the script prints each median wall time, the evaluations
 made, the time per evaluation and the ratios, then the engine's fixed-step
-RK4 (1 ms) figure.  It exits non-zero if any run disagrees with the
+RK4 (1 ms) figure.  The "chained by hand" row is the five block functions
+called in order from one RHS, i.e. the blocks' own cost without a framework.  It exits non-zero if any run disagrees with the
 reference answers (``q(10)`` within 1e-6; max observer error on [2, 10] s
 within 1e-6 of 9.9043e-4).
 """
@@ -118,8 +119,8 @@ def run_engine(built, solver="adaptive"):
             res.meta["n_evaluations"])
 
 
-def run_monolithic():
-    sol = solve_ivp(rm.monolithic_rhs, (0.0, rm.T_END), rm.X0, method="RK45", rtol=rm.RTOL,
+def run_monolithic(rhs=rm.monolithic_rhs):
+    sol = solve_ivp(rhs, (0.0, rm.T_END), rm.X0, method="RK45", rtol=rm.RTOL,
                     atol=rm.ATOL, t_eval=rm.T_OUT)
     return sol.t, sol.y[0:2].T, sol.y[2:4].T, sol.y[6:8].T, sol.nfev
 
@@ -193,12 +194,13 @@ def main(argv=None):
     csys = build_control()
     rows = []
     for name, fn in (("monolithic numpy RHS, RK45", run_monolithic),
+                     ("block functions chained by hand", lambda: run_monolithic(rm.chained_rhs)),
                      ("python-control interconnect, RK45", lambda: run_control(csys)),
                      ("admittance engine, RK45", lambda: run_engine(built)),
                      ("admittance engine, RK4 1 ms", lambda: run_engine(built, "rk4"))):
         med, out = timed(fn, args.runs)
         rows.append((name, med, out))
-    base, ctl = rows[0][1], rows[1][1]
+    base, ctl = rows[0][1], rows[2][1]
     print(f"reference loop, 10 s simulated, median of {args.runs} runs "
           f"(numpy {np.__version__}, python-control {ct.__version__})")
     print(f"  {'implementation':34s} {'median':>10s} {'evals':>7s} {'us/eval':>8s} "
@@ -207,8 +209,10 @@ def main(argv=None):
         print(f"  {name:34s} {med * 1e3:8.1f} ms {out[4]:7d} {med / out[4] * 1e6:8.1f} "
               f"{med / base:11.2f} {med / ctl:9.3f}")
     ok = all([check(name, out) for name, _, out in rows])
-    engine_ratio = rows[2][1] / ctl
-    print(f"engine / python-control (RK45): {engine_ratio:.3f}  (bar: <= 0.5)")
+    engine, chained = rows[3], rows[1]
+    print(f"engine / python-control (RK45): {engine[1] / ctl:.3f}  (bar: <= 0.5)")
+    overhead = (engine[1] - chained[1]) / engine[2][4] * 1e6
+    print(f"engine overhead above the bare block functions: {overhead:.1f} us per evaluation")
     return 0 if ok else 1
 
 

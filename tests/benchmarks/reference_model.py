@@ -92,6 +92,14 @@ def monolithic_rhs(t, x):
     return np.concatenate((qd, qdd, u - tau_hat + L1 * r, L2 * r))
 
 
+def chained_rhs(t, x):
+    """The five block functions chained by hand: the blocks' own cost, no framework."""
+    q, qd, z = x[0:2], x[2:4], x[4:8]
+    tau = controller(reference(t), q, qd, z[2:4])
+    return np.concatenate((robot_deriv(x[0:4], tau, environment(q, qd)),
+                           observer_deriv(z, q, qd, tau)))
+
+
 def metrics(t, q, qd, tau_hat):
     """Final ``q`` and the largest observer error on [2, 10] s."""
     t, q, qd, tau_hat = (np.asarray(a) for a in (t, q, qd, tau_hat))
