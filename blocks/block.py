@@ -323,6 +323,9 @@ class Block:
         shape = as_shape(shape, f"shape of input '{name}'")
         if default is not None:
             default = self._value_of_shape(default, shape, f"default of input '{name}'")
+            if not np.all(np.isfinite(default)):
+                raise BlockError(f"default of input '{name}' is not finite: {default}",
+                                 block=self.name, port=name)
         port = Port(self, name, "input", shape, unit, description, default, None, len(self.inputs))
         self.inputs._add(port)
         return port

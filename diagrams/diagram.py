@@ -175,6 +175,9 @@ class Diagram:
         if value.shape != dst.shape:
             raise WiringError(f"diagram '{self.name}': fixed value for {dst.full_name} has "
                               f"shape {value.shape}, the port expects {dst.shape}")
+        if not np.all(np.isfinite(value)):
+            raise WiringError(f"diagram '{self.name}': fixed value for {dst.full_name} is not "
+                              f"finite: {value}")
         if dst in self._driver or dst in self._bound_by_export:
             raise WiringError(f"diagram '{self.name}': input {dst.full_name} is already driven")
         self._fixed[dst] = value

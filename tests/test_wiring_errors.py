@@ -71,6 +71,10 @@ def test_unconnected_input_is_reported_at_build_with_the_fixes():
     d.connect("s.y", "i.u")
     with pytest.raises(WiringError, match=r"unconnected input\(s\) s.u0, s.u1.*fix_input"):
         d.build()
+    with pytest.raises(WiringError, match="s.u0 is not finite"):
+        d.fix_input("s.u0", np.nan)
+    with pytest.raises(WiringError, match=r"s.u0 has shape \(2,\)"):
+        d.fix_input("s.u0", [1.0, 2.0])
     d.fix_input("s.u0", 1.0)
     d.fix_input("s.u1", 2.0)
     d.build()
