@@ -26,6 +26,7 @@ def _example(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+
     from admittance.blocks import __version__
     from admittance.diagrams import simulate
     from admittance.diagrams.result import atomic_path

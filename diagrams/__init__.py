@@ -8,6 +8,7 @@ Compose blocks into a :class:`Diagram`, wire ports with
 
 from .build import BuiltDiagram, build_diagram
 from .diagram import Diagram
+from .drawing import draw_diagram, to_dot
 from .engine import Engine
 from .plotting import plot_signals
 from .result import SimulationResult, load_result
@@ -19,7 +20,9 @@ __all__ = [
     "Engine",
     "SimulationResult",
     "build_diagram",
+    "draw_diagram",
     "load_result",
     "plot_signals",
     "simulate",
+    "to_dot",
 ]

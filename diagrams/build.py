@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from admittance.blocks.block import Block, Port
 from admittance.blocks.errors import AlgebraicLoopError, BlockError, WiringError
 

@@ -6,6 +6,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+
 from admittance.blocks.block import Block, Port, PortMap, check_name
 from admittance.blocks.errors import WiringError
 

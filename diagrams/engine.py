@@ -15,6 +15,7 @@ from operator import itemgetter
 from typing import Any
 
 import numpy as np
+
 from admittance.blocks.block import Block
 from admittance.blocks.errors import BlockError, SimulationError
 from admittance.blocks.evaluate import block_parameters, call_output, output_tuple

@@ -60,9 +60,10 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from scipy.integrate import solve_ivp
+
 from admittance.blocks import __version__
 from admittance.blocks.errors import BlockError, SimulationError
-from scipy.integrate import solve_ivp
 
 from .build import BuiltDiagram
 from .diagram import Diagram

@@ -3,6 +3,7 @@
 import control as ct
 import numpy as np
 import pytest
+
 from admittance.blocks import (
     BlockError,
     Constant,

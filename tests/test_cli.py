@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from admittance.analysis.cli import main
 from admittance.diagrams import load_result
 

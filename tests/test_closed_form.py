@@ -3,6 +3,8 @@
 import control as ct
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
+
 from admittance.blocks import (
     Constant,
     Continuous,
@@ -15,7 +17,6 @@ from admittance.blocks import (
     Sum,
 )
 from admittance.diagrams import Diagram, simulate
-from scipy.integrate import solve_ivp
 
 
 def test_integrator_of_a_constant_is_a_ramp():

@@ -25,6 +25,8 @@ import types
 import casadi as ca
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
+
 from admittance.blocks import (
     ArmModel,
     ArmParameters,
@@ -39,7 +41,6 @@ from admittance.blocks import (
 )
 from admittance.blocks.evaluate import block_parameters
 from admittance.diagrams import Diagram, simulate
-from scipy.integrate import solve_ivp
 
 CASADI_XP = types.SimpleNamespace(where=lambda c, a, b: ca.if_else(c, a, b), exp=ca.exp)
 

@@ -1,10 +1,11 @@
 """Property-based checks: random acyclic gain/sum chains equal the direct computation."""
 
 import numpy as np
-from admittance.blocks import Constant, Gain, Sum
-from admittance.diagrams import Diagram, simulate
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from admittance.blocks import Constant, Gain, Sum
+from admittance.diagrams import Diagram, simulate
 
 finite = st.floats(min_value=-10.0, max_value=10.0, allow_nan=False)
 step = st.one_of(

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from admittance.blocks import (
     Constant,
     Gain,

@@ -22,6 +22,7 @@ import types
 import casadi as ca
 import numpy as np
 import pytest
+
 from admittance.blocks import (
     ArmModel,
     ArmParameters,

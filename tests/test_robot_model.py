@@ -14,10 +14,11 @@ import doctest
 import casadi as ca
 import numpy as np
 import pytest
-from admittance.blocks import robot_model
-from admittance.blocks.robot_model import ArmModel, ArmParameters, generate_arm_model
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from admittance.blocks import robot_model
+from admittance.blocks.robot_model import ArmModel, ArmParameters, generate_arm_model
 
 H = 1e-6
 FD_REL = 1e-8

@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")  # draw to files, no window needed
 
 import numpy as np
+
 from admittance.blocks import Continuous, Gain, Logger, Step, Sum, WiringError
 from admittance.diagrams import Diagram, load_result, simulate
 

@@ -15,6 +15,7 @@ matplotlib.use("Agg")  # draw into files; no display needed
 
 import matplotlib.pyplot as plt
 import numpy as np
+
 from admittance.blocks import (
     ArmModel,
     ArmParameters,

@@ -6,9 +6,10 @@ with scipy ``solve_ivp`` RK45, rtol 1e-6, atol 1e-8, output every 10 ms, in
 this one process; the script prints each median wall time, the evaluations
 made, the time per evaluation and the ratios, then the engine's fixed-step
 RK4 (1 ms) figure.  The "chained by hand" row is the five block functions
-called in order from one RHS, i.e. the blocks' own cost without a framework.  It exits non-zero if any run disagrees with the
-reference answers (``q(10)`` within 1e-6; max observer error on [2, 10] s
-within 1e-6 of 9.9043e-4).
+called in order from one RHS, i.e. the blocks' own cost without a framework.
+It exits non-zero if any run disagrees with the reference answers
+(``q(10)`` within 1e-6; max observer error on [2, 10] s within 1e-6 of
+9.9043e-4).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import reference_model as rm
+
 from admittance.blocks import Continuous, Function, Source
 from admittance.diagrams import Diagram, simulate
 

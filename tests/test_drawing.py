@@ -1,0 +1,48 @@
+"""A diagram draws itself, with Graphviz or without it."""
+
+import shutil
+
+import pytest
+
+from admittance.analysis.examples import arm_in_contact
+from admittance.diagrams import draw_diagram, to_dot
+
+
+def test_dot_source_lists_every_block_and_wire():
+    d = arm_in_contact()
+    text = to_dot(d)
+    built = d.build()
+    for leaf in built.leaves:
+        assert f'"{leaf.name}" [label=' in text
+    assert '"robot":o_q:e -> "environment":i_q:w;' in text
+    assert text.count("->") == sum(
+        1 for leaf in built.leaves for s in leaf.input_slots if s < built.n_outputs)
+
+
+def test_matplotlib_fallback_writes_a_png(tmp_path):
+    path = tmp_path / "arm.png"
+    assert draw_diagram(arm_in_contact(), path, engine="matplotlib") == "matplotlib"
+    assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_graphviz_engine_when_dot_exists(tmp_path):
+    if shutil.which("dot") is None:
+        with pytest.raises(RuntimeError, match="'dot' program is not on the PATH"):
+            draw_diagram(arm_in_contact(), tmp_path / "x.png", engine="graphviz")
+    else:
+        assert draw_diagram(arm_in_contact(), tmp_path / "x.svg") == "graphviz"
+        assert "<svg" in (tmp_path / "x.svg").read_text()
+
+
+def test_subsystems_become_clusters():
+    from admittance.blocks import Constant, Gain
+    from admittance.diagrams import Diagram
+
+    sub = Diagram("sub")
+    g = sub.add(Gain(2.0, name="g"))
+    sub.export_input("u", g.inputs.u)
+    sub.export_output("y", g.outputs.y)
+    top = Diagram("top")
+    top.add(sub, Constant(1.0, name="c"))
+    top.connect("c.y", "sub.u")
+    assert 'subgraph "cluster_sub"' in to_dot(top)
