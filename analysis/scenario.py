@@ -1,0 +1,271 @@
+"""Scenarios: TOML files that describe a study, validated key by key.
+
+A scenario is read with :mod:`tomllib` (nothing in it is executed), merged
+over the embedded default (the paper's Section IV) and checked: an unknown
+section or key, a value of the wrong type or outside its range raises
+:class:`ScenarioError` naming the key, the value and what is allowed.
+
+Example file (every key is optional; the defaults are the paper's)::
+
+    [environment]        # joint-space damping-stiffness, eq. 5
+    damping = 0.01       # C_E, one value for every joint or a list
+    stiffness = 1.0      # G_E
+    rest = [0.3, 0.0]    # q0 per joint
+    [desired]            # q_d = rest + amplitude * exp(-decay * t)
+    amplitude = [0.2, 0.3]
+    decay = 1.0
+    [cost]               # eq. 9
+    Q = [1.0, 5.0]       # a number or a list: one learning study per value
+    R = 1.0
+
+:data:`SCHEMA` lists every key with its default and meaning;
+:func:`describe_schema` prints it.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["SCHEMA", "Scenario", "ScenarioError", "default_scenario", "describe_schema",
+           "load_scenario", "parse_scenario"]
+
+
+class ScenarioError(ValueError):
+    """A scenario key is unknown or its value is not allowed.
+
+    Attributes
+    ----------
+    key : str
+        The dotted key, e.g. ``"environment.damping"``.
+    """
+
+    def __init__(self, key: str, message: str):
+        self.key = key
+        super().__init__(f"scenario key '{key}': {message}")
+
+
+@dataclass(frozen=True)
+class Key:
+    """One scenario key: its default, what is allowed, what it means."""
+
+    default: Any
+    check: Callable[[str, Any], Any]
+    doc: str
+
+
+# -- validators: each returns the normalised value or raises ScenarioError ----
+def _number(lo: float | None = None, hi: float | None = None, *, strict_lo: bool = False,
+            integer: bool = False) -> Callable[[str, Any], Any]:
+    def check(key: str, value: Any) -> Any:
+        kind = "an integer" if integer else "a number"
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                integer and not isinstance(value, int)):
+            raise ScenarioError(key, f"must be {kind}, got {value!r}")
+        if not math.isfinite(value):
+            raise ScenarioError(key, f"must be finite, got {value!r}")
+        if lo is not None and (value <= lo if strict_lo else value < lo):
+            raise ScenarioError(key, f"must be {'>' if strict_lo else '>='} {lo}, got {value!r}")
+        if hi is not None and value > hi:
+            raise ScenarioError(key, f"must be <= {hi}, got {value!r}")
+        return int(value) if integer else float(value)
+    return check
+
+
+def _number_or_list(lo: float | None = None, *, strict_lo: bool = False,
+                    min_len: int = 1) -> Callable[[str, Any], Any]:
+    scalar = _number(lo, strict_lo=strict_lo)
+
+    def check(key: str, value: Any) -> Any:
+        if isinstance(value, list):
+            if len(value) < min_len:
+                raise ScenarioError(key, f"needs at least {min_len} value(s), got {value!r}")
+            return [scalar(f"{key}[{i}]", v) for i, v in enumerate(value)]
+        return scalar(key, value)
+    return check
+
+
+def _list(length: int | None = None, lo: float | None = None) -> Callable[[str, Any], Any]:
+    scalar = _number(lo)
+
+    def check(key: str, value: Any) -> Any:
+        if not isinstance(value, list) or not value:
+            raise ScenarioError(key, f"must be a non-empty list of numbers, got {value!r}")
+        if length is not None and len(value) != length:
+            raise ScenarioError(key, f"must have {length} entries, got {len(value)}")
+        return [scalar(f"{key}[{i}]", v) for i, v in enumerate(value)]
+    return check
+
+
+def _choice(*allowed: str) -> Callable[[str, Any], Any]:
+    def check(key: str, value: Any) -> Any:
+        if value not in allowed:
+            raise ScenarioError(key, f"must be one of {', '.join(map(repr, allowed))}, "
+                                f"got {value!r}")
+        return value
+    return check
+
+
+def _decay(key: str, value: Any) -> Any:
+    value = _number()(key, value)
+    if value <= 0:
+        raise ScenarioError(key, f"must be > 0 so that q_d decays to rest (the exosystem "
+                            f"U = -decay must be Hurwitz), got {value!r}")
+    return value
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "environment": {
+        "damping": Key(0.01, _number_or_list(0.0, strict_lo=True),
+                       "C_E of eq. 5 [N m s/rad], > 0 (it divides: B = -C_E^-1)"),
+        "stiffness": Key(1.0, _number_or_list(0.0), "G_E of eq. 5 [N m/rad], >= 0"),
+        "rest": Key([0.3, 0.0], _list(), "q0, the environment's rest position per joint [rad]"),
+    },
+    "desired": {
+        "amplitude": Key([0.2, 0.3], _list(),
+                         "q_d(0) - rest per joint [rad]: q_d = rest + amplitude e^(-decay t)"),
+        "decay": Key(1.0, _decay,
+                     "decay rate of the desired offset [1/s], > 0 so q_d decays to rest "
+                     "(the exosystem U = -decay)"),
+    },
+    "cost": {
+        "Q": Key([1.0, 5.0], _number_or_list(0.0, strict_lo=True),
+                 "state weight of eq. 9, > 0; a list runs one learning study per value"),
+        "R": Key(1.0, _number(0.0, strict_lo=True), "input weight of eq. 9, > 0"),
+    },
+    "robot": {
+        "masses": Key([2.0, 2.0], _list(lo=0.0), "link masses [kg] (Table I)"),
+        "lengths": Key([0.2, 0.2], _list(lo=0.0), "link lengths [m] (Table I)"),
+        "inertias": Key([0.027, 0.027], _list(lo=0.0),
+                        "inertias about the centres of mass [kg m^2] (Table I)"),
+        "com_fraction": Key(0.5, _number(0.0, 1.0),
+                            "centre of mass as a fraction of the link length"),
+        "gravity": Key(9.81, _number(0.0), "gravity in the plane of motion [m/s^2]"),
+        "q0": Key([2.6, -2.6], _list(), "initial joint angles of the tracking study [rad]"),
+    },
+    "solver": {
+        "method": Key("rk4", _choice("rk4", "adaptive"), "integration method"),
+        "dt": Key(1e-3, _number(0.0, 0.1, strict_lo=True), "RK4 step [s]"),
+    },
+    "durations": {
+        "tracking": Key(20.0, _number(0.0, strict_lo=True), "tracking study length [s]"),
+        "observer": Key(10.0, _number(0.0, strict_lo=True), "observer study length [s]"),
+    },
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: ``scenario["environment"]["damping"]``, or
+    ``scenario.get("environment.damping")``; ``source`` says where it came from."""
+
+    values: Mapping[str, Mapping[str, Any]]
+    source: str = "<default>"
+
+    def __getitem__(self, section: str) -> Mapping[str, Any]:
+        return self.values[section]
+
+    def get(self, dotted: str) -> Any:
+        section, _, key = dotted.partition(".")
+        return self.values[section][key]
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.values["environment"]["rest"])
+
+    def q_list(self) -> list[float]:
+        """The cost weights ``Q`` as a list (one learning study each)."""
+        q = self.values["cost"]["Q"]
+        return list(q) if isinstance(q, list) else [q]
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        return copy.deepcopy({k: dict(v) for k, v in self.values.items()})
+
+
+def default_scenario() -> Scenario:
+    """The embedded default: the paper's Section IV."""
+    return parse_scenario({})
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
+    """Validate a scenario given as nested mappings (as :mod:`tomllib` returns).
+
+    Raises
+    ------
+    ScenarioError
+        Unknown section or key, wrong type, value out of range, or values
+        that do not fit together (list lengths, a trajectory that does not
+        decay to the environment's rest).
+    """
+    if not isinstance(data, Mapping):
+        raise ScenarioError("<top>", f"a scenario is a table of sections, got {type(data)}")
+    values: dict[str, dict[str, Any]] = {}
+    for section, keys in data.items():
+        if section not in SCHEMA:
+            raise ScenarioError(section, f"unknown section (allowed: {', '.join(SCHEMA)})")
+        if not isinstance(keys, Mapping):
+            raise ScenarioError(section, f"must be a table [{section}], got {keys!r}")
+        for key in keys:
+            if key not in SCHEMA[section]:
+                raise ScenarioError(f"{section}.{key}", "unknown key (allowed in "
+                                    f"[{section}]: {', '.join(SCHEMA[section])})")
+    for section, spec in SCHEMA.items():
+        given = data.get(section, {})
+        values[section] = {key: k.check(f"{section}.{key}", given.get(key, k.default))
+                           for key, k in spec.items()}
+    _check_consistency(values)
+    return Scenario(values, source)
+
+
+def _check_consistency(v: dict[str, dict[str, Any]]) -> None:
+    n = len(v["environment"]["rest"])
+    for dotted in ("environment.damping", "environment.stiffness"):
+        sec, key = dotted.split(".")
+        if isinstance(v[sec][key], list) and len(v[sec][key]) != n:
+            raise ScenarioError(dotted, f"has {len(v[sec][key])} entries but "
+                                f"environment.rest has {n} joints")
+    if len(v["desired"]["amplitude"]) != n:
+        raise ScenarioError("desired.amplitude",
+                            f"has {len(v['desired']['amplitude'])} entries but environment.rest "
+                            f"has {n}: the desired trajectory must decay to the rest position "
+                            "of every joint")
+    for key in ("masses", "lengths", "inertias", "q0"):
+        if len(v["robot"][key]) != n:
+            raise ScenarioError(f"robot.{key}", f"has {len(v['robot'][key])} entries, the "
+                                f"scenario has {n} joints (environment.rest)")
+    for i, m in enumerate(v["robot"]["masses"]):
+        if m <= 0:
+            raise ScenarioError(f"robot.masses[{i}]", f"must be > 0, got {m}")
+    for i, length in enumerate(v["robot"]["lengths"]):
+        if length <= 0:
+            raise ScenarioError(f"robot.lengths[{i}]", f"must be > 0, got {length}")
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Read and validate a TOML scenario file; ``None`` gives the default."""
+    if path is None:
+        return default_scenario()
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise ScenarioError("<file>", f"no scenario file {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("<file>", f"{path} is not valid TOML: {exc}") from None
+    return parse_scenario(data, str(path))
+
+
+def describe_schema() -> str:
+    """Every section and key with its default and meaning, as text."""
+    lines = []
+    for section, spec in SCHEMA.items():
+        lines.append(f"[{section}]")
+        for key, k in spec.items():
+            lines.append(f"  {key} = {k.default!r}    # {k.doc}")
+    return "\n".join(lines)
