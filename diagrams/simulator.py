@@ -108,6 +108,8 @@ class _Log:
         self.x: list[np.ndarray] = []
         self.xd: list[list] = []
         self.events: dict[str, list[float]] = {}
+        # compiled backend: blocks of rows (times, states, flat outputs, discrete states)
+        self.chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray, list]] = []
 
     def add(self, t: float, x: np.ndarray) -> None:
         self.t.append(t)
@@ -115,31 +117,57 @@ class _Log:
         self.x.append(x)
         self.xd.append(list(self.engine.xd))
 
+    def add_chunk(self, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+        self.chunks.append((t, x, y, [v.copy() for v in self.engine.xd]))
+
+    def _columns(self) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list[list]]:
+        """Times, states, one array per output slot, and discrete states of all rows."""
+        eng = self.engine
+        shapes = eng.built.slot_shapes[: eng.n_out]
+        n = len(self.t)
+        if not self.chunks:  # numeric backend: rows of references, stacked once here
+            columns = list(zip(*self.rows)) if n else [()] * eng.n_out
+            return (np.array(self.t), np.array(self.x).reshape(n, eng.nx),
+                    [_stack(c, sh, n) for c, sh in zip(columns, shapes)], self.xd)
+        # compiled backend: blocks of flat output rows (numeric rows, from a
+        # diagnosis after the last block, are flattened and appended)
+        ts = [c[0] for c in self.chunks]
+        xs = [c[1] for c in self.chunks]
+        ys = [c[2] for c in self.chunks]
+        xds = [xd for c in self.chunks for xd in [c[3]] * len(c[0])]
+        if n:
+            ts.append(np.array(self.t))
+            xs.append(np.array(self.x).reshape(n, eng.nx))
+            ys.append(np.array([np.concatenate([np.ravel(v) for v in row]) for row in self.rows]))
+            xds += self.xd
+        Y = np.concatenate(ys)
+        offsets = np.cumsum([0] + [int(np.prod(sh)) for sh in shapes])
+        cols = [Y[:, offsets[j]:offsets[j + 1]].reshape(len(Y), *shapes[j])
+                for j in range(eng.n_out)]
+        return np.concatenate(ts), np.concatenate(xs), cols, xds
+
     def result(self, meta: dict) -> SimulationResult:
         eng = self.engine
         built = eng.built
-        signals: dict[str, np.ndarray] = {}
-        n = len(self.t)
-        columns = list(zip(*self.rows)) if n else [()] * eng.n_out
-        for slot in range(eng.n_out):
-            signals[built.slot_names[slot]] = _stack(columns[slot], built.slot_shapes[slot], n)
+        t, X, cols, xds = self._columns()
+        n = len(t)
+        signals: dict[str, np.ndarray] = {built.slot_names[j]: cols[j] for j in range(eng.n_out)}
         for alias, slot in built.aliases.items():
             if slot < eng.n_out:
                 signals[alias] = signals[built.slot_names[slot]]
             else:
                 const = built.constants[slot - eng.n_out]
                 signals[alias] = np.broadcast_to(const, (n, *const.shape)).copy()
-        X = np.array(self.x).reshape(n, eng.nx)
         states = {}
         for leaf in built.leaves:
             if leaf.name in eng.state_slices:
                 states[leaf.name] = X[:, eng.state_slices[leaf.name]].reshape(
                     n, *leaf.block.state_shape)
         for k, leaf in enumerate(eng.discrete_leaves):
-            states[leaf.name + ":discrete"] = _stack([r[k] for r in self.xd],
+            states[leaf.name + ":discrete"] = _stack([r[k] for r in xds],
                                                      leaf.block.discrete_shape, n)
         events = {name: np.array(ts) for name, ts in self.events.items()}
-        return SimulationResult(np.array(self.t), signals, states, events, meta)
+        return SimulationResult(t, signals, states, events, meta)
 
 
 def _stack(values: Any, shape: tuple[int, ...], n: int) -> np.ndarray:
@@ -164,6 +192,8 @@ def simulate(
     params: Mapping[str, Any] | None = None,
     initial_state: Mapping[str, Any] | None = None,
     initial_discrete: Mapping[str, Any] | None = None,
+    backend: str = "numeric",
+    jit: bool = False,
 ) -> SimulationResult:
     """Simulate a diagram from ``t_start`` to ``t_final``.
 
@@ -188,6 +218,14 @@ def simulate(
         Parameter overrides, ``{"block.param": value}``.
     initial_state, initial_discrete
         ``{block name: value}`` overrides of the blocks' initial states.
+    backend
+        ``"numeric"`` (blocks called with numpy) or ``"compiled"``: the whole
+        continuous part traced into one CasADi function and integrated in
+        compiled segments between discrete updates (RK4 only; see
+        :mod:`admittance.diagrams.compiled`).  A diagram with a block that
+        cannot be traced warns and runs numerically.
+    jit
+        With the compiled backend, compile to C with the system compiler.
 
     Returns
     -------
@@ -223,10 +261,37 @@ def simulate(
         raise ValueError(f"log_every must be a positive integer, got {log_every!r}")
     if log_dt is not None and not (math.isfinite(log_dt) and log_dt > 0):
         raise ValueError(f"log_dt must be positive and finite, got {log_dt!r}")
+    if backend not in ("numeric", "compiled"):
+        raise ValueError(f"backend must be 'numeric' or 'compiled', got {backend!r}")
+    if backend == "compiled" and solver != "rk4":
+        raise ValueError("the compiled backend integrates with solver='rk4'")
 
-    engine = Engine(built, params)
+    compiled = None
+    if backend == "compiled":
+        from .compiled import compile_or_warn
+
+        compile_start = _time.perf_counter()
+        compiled = compile_or_warn(built, params, jit)
+        compile_time = _time.perf_counter() - compile_start
+    engine = compiled.engine if compiled is not None else Engine(built, params)
     x = engine.initial_state(initial_state)
+    if compiled is not None:
+        engine.xd = [leaf.block.initial_discrete.copy() for leaf in engine.discrete_leaves]
     engine.set_discrete(initial_discrete)
+    if compiled is not None:
+        from .compiled import BackendWarning, UntraceableBlockError
+
+        try:
+            compiled.verify(t_start, x)
+        except UntraceableBlockError as exc:
+            import warnings
+
+            warnings.warn(f"{exc}; running the numeric backend instead", BackendWarning,
+                          stacklevel=2)
+            built.__dict__.get("_compiled", {}).clear()
+            compiled = None
+            engine = Engine(built, params)
+            engine.set_discrete(initial_discrete)
     events = _event_times(engine, t_start, t_final)
     log = _Log(engine)
     meta: dict[str, Any] = {
@@ -234,6 +299,9 @@ def simulate(
         "version": __version__, "blocks": [leaf.name for leaf in built.leaves],
         "n_states": engine.nx,
     }
+    meta["backend"] = "compiled" if compiled is not None else "numeric"
+    if backend == "compiled":
+        meta.update(jit=jit, compile_time=compile_time)
     if solver == "rk4":
         meta.update(dt=dt, log_every=int(log_every))
     else:
@@ -243,9 +311,12 @@ def simulate(
     # First evaluation fully checked: shapes, counts and finiteness of every value.
     engine.checked_rhs(t_start, x)
     run = _run_rk4 if solver == "rk4" else _run_adaptive
+    if compiled is not None:
+        run = _run_rk4_compiled
     try:
         nfev = run(engine, log, x, t_start, t_final, events, dt=dt, log_every=int(log_every),
-                   method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt)
+                   method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt,
+                   compiled=compiled)
     except (SimulationError, BlockError) as err:
         meta.update(status="failed", error=str(err), wall_time=_time.perf_counter() - start)
         partial = log.result(meta)
@@ -299,6 +370,40 @@ def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
         x = _do_updates(engine, log, t1, x, ev[t1])
     engine.checked_outputs(t1, x, *_last(log))
     log.add(t1, x)
+    return nfev + 1
+
+
+def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
+                      events: list, *, dt: float, log_every: int, compiled: Any,
+                      **_: Any) -> int:
+    """RK4 in compiled segments between update times; updates run in Python."""
+    ev = {t: due for t, due in events}
+    bounds = sorted({t0, t1, *[t for t in ev if t0 < t < t1]})
+    step = 0
+    nfev = 0
+    for seg in range(len(bounds) - 1):
+        ta, tb = bounds[seg], bounds[seg + 1]
+        if ta in ev:
+            x = _do_updates(engine, log, ta, x, ev[ta])
+        n = max(1, math.ceil((tb - ta) / dt - 1e-9))
+        h = (tb - ta) / n
+        times, states, ys, x_new = compiled.run_segment(x, ta, h, n)
+        if not (np.isfinite(x_new).all() and np.isfinite(ys).all()):
+            # rerun the segment numerically: its checks name the block and port
+            _run_rk4(engine, log, x, ta, tb, [], dt=dt, log_every=log_every)
+            raise SimulationError(f"the compiled backend produced a non-finite value between "
+                                  f"t = {ta:.9g} and {tb:.9g} s that the numeric backend "
+                                  "does not reproduce", time=ta)
+        keep = ((step + np.arange(n)) % log_every == 0)
+        keep[0] = True
+        log.add_chunk(times[keep], states[keep], ys[keep])
+        step += n
+        nfev += 4 * n
+        x = x_new
+    if t1 in ev:
+        x = _do_updates(engine, log, t1, x, ev[t1])
+    engine.checked_outputs(t1, x, *_last(log))
+    log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
     return nfev + 1
 
 

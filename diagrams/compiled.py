@@ -1,0 +1,255 @@
+"""Compiled backend: trace a whole diagram into one CasADi function and integrate it.
+
+:class:`CompiledDiagram` evaluates every output group and every derivative
+of a built diagram once, with CasADi symbols for time, the continuous state
+and the discrete states, and the :data:`~admittance.blocks.namespaces.casadi_xp`
+namespace handed to the blocks.  The result is two CasADi functions,
+
+``rhs(t, x, xd) -> dx/dt``  and  ``outputs(t, x, xd) -> y``
+
+(``y`` stacks every output port, row-major, in slot order), and from them a
+fixed-step RK4 segment ``x_k -> x_k+1`` repeated ``N`` times with
+``mapaccum``: one call integrates a whole interval between discrete updates
+and returns the state and outputs at every step.  Discrete updates and
+scheduled events keep running in Python between segments (the numeric
+:class:`~admittance.diagrams.Engine` does them), so the step semantics are
+the numeric backend's exactly.
+
+A block that cannot be traced (a Python callable of time that numpy-only
+code implements, a branch on a signal value) raises
+:class:`UntraceableBlockError` naming the block and the reason; ``simulate(...,
+backend="compiled")`` then warns and runs the numeric backend instead.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from admittance.blocks.errors import AdmittanceError
+from admittance.blocks.evaluate import call_output, output_tuple
+from admittance.blocks.namespaces import casadi_xp, to_casadi
+
+from .build import BuiltDiagram
+from .engine import Engine
+
+__all__ = ["CompiledDiagram", "UntraceableBlockError", "BackendWarning"]
+
+
+class UntraceableBlockError(AdmittanceError, TypeError):
+    """A block's math could not be evaluated on CasADi symbols."""
+
+    def __init__(self, block: str, reason: str):
+        self.block = block
+        super().__init__(f"block '{block}' cannot be traced into CasADi: {reason}. Write its "
+                         "math with the xp namespace (see admittance.blocks.namespaces), or "
+                         "use backend='numeric'")
+
+
+class BackendWarning(UserWarning):
+    """The compiled backend fell back to the numeric one (the message says why)."""
+
+
+def _view(sym: Any, shape: tuple[int, ...]) -> Any:
+    """A flat column of symbols seen with a port/state shape (numpy's row-major order)."""
+    if len(shape) <= 1:
+        return sym
+    r, c = shape
+    return ca.reshape(sym, c, r).T
+
+
+def _flat(value: Any, shape: tuple[int, ...], what: str, block: str) -> Any:
+    """A traced value as a flat column, checked against the declared shape."""
+    v = to_casadi(value)
+    size = int(np.prod(shape)) if shape else 1
+    if len(shape) <= 1 and v.shape == (1, size) and size > 1:
+        v = v.T  # a row vector for a vector port
+    if v.numel() != size:
+        raise UntraceableBlockError(block, f"{what} traced to shape {v.shape}, the port "
+                                    f"declares {shape}")
+    if len(shape) == 2:
+        return ca.reshape(v.T, -1, 1)
+    return ca.reshape(v, -1, 1)
+
+
+class CompiledDiagram:
+    """A diagram traced into CasADi functions (see the module documentation).
+
+    Parameters
+    ----------
+    built
+        The built diagram.
+    params
+        Parameter overrides (as for :func:`simulate`); they are baked into
+        the traced functions as constants.
+    jit
+        Compile the functions to C with the system compiler (CasADi's JIT);
+        pays off for long runs, costs seconds of compile time.
+    """
+
+    def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False):
+        self.built = built
+        self.engine = Engine(built, params)
+        eng = self.engine
+        self.t = ca.SX.sym("t")
+        self.x = ca.SX.sym("x", eng.nx)
+        self.xd = [ca.SX.sym(f"xd{k}", int(np.prod(leaf.block.discrete_shape)))
+                   for k, leaf in enumerate(eng.discrete_leaves)]
+        # zeros until computed, like the numeric engine: a split output group may
+        # be handed inputs that this pass has not evaluated yet
+        signals: list[Any] = [ca.DM.zeros(int(np.prod(sh)), 1)
+                              for sh in built.slot_shapes[: built.n_outputs]]
+        signals += [_flat(c, np.shape(c), "constant", "<diagram>") for c in built.constants]
+        dindex = {leaf.index: k for k, leaf in enumerate(eng.discrete_leaves)}
+
+        def state(leaf: Any) -> Any:
+            if leaf.name not in eng.state_slices:
+                return None
+            sl = eng.state_slices[leaf.name]
+            return _view(self.x[sl.start:sl.stop], leaf.block.state_shape)
+
+        def dstate(leaf: Any) -> Any:
+            k = dindex.get(leaf.index)
+            return None if k is None else _view(self.xd[k], leaf.block.discrete_shape)
+
+        for leaf, ports in built.groups:
+            b = leaf.block
+            u = tuple(_view(signals[i], built.slot_shapes[i]) for i in leaf.input_slots)
+            p = eng.params[leaf.index]
+            try:
+                values = output_tuple(b, call_output(b, self.t, state(leaf), dstate(leaf), u, p,
+                                                     casadi_xp))
+            except UntraceableBlockError:
+                raise
+            except Exception as exc:
+                raise UntraceableBlockError(leaf.name, f"output() raised {type(exc).__name__}: "
+                                            f"{exc}") from exc
+            outs = list(b.outputs.values())
+            for k in ports:
+                signals[leaf.output_slots[k]] = _flat(values[k], outs[k].shape,
+                                                      f"output '{outs[k].name}'", leaf.name)
+        derivs = []
+        for leaf in built.leaves:
+            if leaf.name not in eng.state_slices:
+                continue
+            b = leaf.block
+            u = tuple(_view(signals[i], built.slot_shapes[i]) for i in leaf.input_slots)
+            p = eng.params[leaf.index]
+            try:
+                if b.category == "continuous":
+                    d = b.derivative(self.t, state(leaf), u, p, casadi_xp)
+                else:
+                    d = b.derivative(self.t, state(leaf), dstate(leaf), u, p, casadi_xp)
+            except Exception as exc:
+                raise UntraceableBlockError(leaf.name, f"derivative() raised "
+                                            f"{type(exc).__name__}: {exc}") from exc
+            derivs.append(_flat(d, b.state_shape, "derivative", leaf.name))
+        dx = ca.vertcat(*derivs) if derivs else ca.SX.zeros(0, 1)
+        y = ca.vertcat(*signals[: built.n_outputs])
+        args = [self.t, self.x, *self.xd]
+        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} \
+            if jit else {}
+        self.rhs = ca.Function("rhs", args, [dx])
+        self.outputs = ca.Function("outputs", args, [y])
+        self.offsets = np.cumsum([0] + [int(np.prod(s)) if s else 1
+                                        for s in built.slot_shapes[: built.n_outputs]])
+        self._segments: dict[int, ca.Function] = {}
+        # one RK4 step from (t_k, x_k); logs the outputs at the step's start
+        h = ca.SX.sym("h")
+        f = self.rhs
+        xd = self.xd
+        k1 = f(self.t, self.x, *xd)
+        k2 = f(self.t + h / 2, self.x + h / 2 * k1, *xd)
+        k3 = f(self.t + h / 2, self.x + h / 2 * k2, *xd)
+        k4 = f(self.t + h, self.x + h * k3, *xd)
+        x_next = self.x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        # With jit, the step is compiled to C once; the segments below loop
+        # over it in CasADi's virtual machine, so no segment needs compiling.
+        self.step = ca.Function("rk4_step", [self.x, self.t, h, *xd],
+                                [x_next, self.outputs(self.t, self.x, *xd)], opts)
+
+    # Segments are built for these lengths only, and longer runs are cut into
+    # them: building a mapaccum costs ~10 us per step, so building one per
+    # distinct segment length would cost more than the integration itself.
+    CHUNKS = (4096, 1024, 256, 64, 16, 4, 1)
+
+    def verify(self, t: float, x: np.ndarray) -> None:
+        """Compare the traced functions with the numeric engine at ``(t, x)``.
+
+        Python's :mod:`math` on a CasADi symbol silently gives NaN, so a block
+        that uses it traces "successfully" into a wrong function; this check
+        finds the first output that differs and names its block.
+        """
+        eng = self.engine
+        dx_num = eng.checked_rhs(t, x)
+        y_num = np.concatenate([np.ravel(eng.signals[j]) for j in range(eng.n_out)])
+        y = self.output_row(t, x)
+        for j in range(eng.n_out):
+            a, b = y[self.offsets[j]:self.offsets[j + 1]], y_num[self.offsets[j]:
+                                                                self.offsets[j + 1]]
+            if not np.allclose(a, b, rtol=1e-9, atol=1e-12):
+                name = self.built.slot_names[j]
+                raise UntraceableBlockError(name.rpartition(".")[0], (
+                    f"its traced output '{name}' is {a} at t = {t:g}, the numeric one {b} "
+                    "(Python math or float() on a signal?)"))
+        dx = np.asarray(self.rhs(t, x, *self.discrete_values()), dtype=float).ravel()
+        if not np.allclose(dx, dx_num, rtol=1e-9, atol=1e-12):
+            i = int(np.argmax(np.abs(dx - dx_num)))
+            raise UntraceableBlockError(eng.locate_state(i).split("[")[0], (
+                f"its traced derivative differs from the numeric one at t = {t:g}"))
+
+    def segment(self, n: int) -> ca.Function:
+        """``n`` RK4 steps in one call: ``(x0, t[1 x n], h, xd...) -> (x_n..., y...)``."""
+        if n not in self._segments:
+            self._segments[n] = self.step.mapaccum(f"rk4_{n}", n)
+        return self._segments[n]
+
+    def discrete_values(self) -> list[np.ndarray]:
+        """The engine's current discrete states, flattened row-major."""
+        return [np.reshape(v, -1) for v in self.engine.xd]
+
+    def run_segment(self, x0: np.ndarray, ta: float, h: float, n: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Integrate ``n`` steps from ``(ta, x0)``; returns the step-start times, the
+        states ``(n, nx)`` at the step starts and the final state."""
+        times = ta + h * np.arange(n)
+        xd = self.discrete_values()
+        xs_parts, ys_parts = [], []
+        x, done = x0, 0
+        for size in self.CHUNKS:
+            while n - done >= size:
+                xs, ys = self.segment(size)(x, times[done:done + size].reshape(1, -1), h, *xd)
+                xs = np.asarray(xs, dtype=float).reshape(self.engine.nx, size)
+                xs_parts.append(xs)
+                ys_parts.append(np.asarray(ys, dtype=float).reshape(-1, size))
+                x = xs[:, -1]
+                done += size
+        xs = np.concatenate(xs_parts, axis=1)
+        states = np.concatenate([x0.reshape(-1, 1), xs[:, :-1]], axis=1).T
+        return times, states, np.concatenate(ys_parts, axis=1).T, xs[:, -1].copy()
+
+    def output_row(self, t: float, x: np.ndarray) -> np.ndarray:
+        return np.asarray(self.outputs(t, x, *self.discrete_values()), dtype=float).ravel()
+
+
+def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool) -> CompiledDiagram | None:
+    """The compiled diagram, or ``None`` after a :class:`BackendWarning` saying why not.
+
+    Without parameter overrides the compiled diagram is cached on ``built``,
+    so simulating the same built diagram again reuses its functions.
+    """
+    cache = built.__dict__.setdefault("_compiled", {})
+    if not params and jit in cache:
+        return cache[jit]
+    try:
+        compiled = CompiledDiagram(built, params, jit=jit)
+        if not params:
+            cache[jit] = compiled
+        return compiled
+    except UntraceableBlockError as exc:
+        warnings.warn(f"{exc}; running the numeric backend instead", BackendWarning,
+                      stacklevel=3)
+        return None

@@ -1,0 +1,147 @@
+"""The compiled (CasADi) backend gives the numeric backend's results."""
+
+import math
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from admittance.blocks import (
+    Constant,
+    Gain,
+    Integrator,
+    LinearSystem,
+    Logger,
+    Product,
+    SampledFunction,
+    Saturation,
+    Signal,
+    Sine,
+    Step,
+    Sum,
+    ZeroOrderHold,
+)
+from admittance.blocks.namespaces import casadi_xp, to_casadi
+from admittance.diagrams import Diagram, simulate
+from admittance.diagrams.compiled import BackendWarning, CompiledDiagram, UntraceableBlockError
+
+
+def library_diagram():
+    """Every basic block of the library in one loop."""
+    d = Diagram("library")
+    src = d.add(Sine([1.0, 0.5], frequency=[1.3, 2.0], name="sine"))
+    step = d.add(Step(0.0, after=[0.2, -0.1], name="step"))
+    sig = d.add(Signal(lambda t: np.array([np.exp(-t), 0.1 * t]), name="sig"))
+    add = d.add(Sum("++-", shape=2, name="add"))
+    sat = d.add(Saturation(-0.8, 0.8, shape=2, name="sat"))
+    prod = d.add(Product("*/", shape=2, name="prod"))
+    two = d.add(Constant([2.0, 4.0], name="two"))
+    plant = d.add(LinearSystem([[0.0, 1.0], [-4.0, -0.4]], [[0.0, 0.0], [1.0, 0.5]],
+                               np.eye(2), np.zeros((2, 2)), name="plant"))
+    k = d.add(Gain([[-1.0, 0.2], [0.0, -0.5]], name="k"))
+    integ = d.add(Integrator((2, 2), initial=np.eye(2), name="integ"))
+    outer = d.add(Signal(lambda t: np.array([[t, 1.0], [0.0, -t]]), name="outer"))
+    hold = d.add(ZeroOrderHold(0.05, shape=2, name="hold"))
+    sampled = d.add(SampledFunction(lambda t, e: 2.0 * e, {"e": 2}, 2, period=0.1,
+                                    name="sampled"))
+    d.add(Logger({"u": 2}, name="scope"))
+    d.connect(src.outputs.y, add.inputs.u0)
+    d.connect(step.outputs.y, add.inputs.u1)
+    d.connect(k.outputs.y, add.inputs.u2)
+    d.connect(add.outputs.y, sat.inputs.u)
+    d.connect(sat.outputs.y, prod.inputs.u0)
+    d.connect(two.outputs.y, prod.inputs.u1)
+    d.connect(prod.outputs.y, plant.inputs.u)
+    d.connect(plant.outputs.y, k.inputs.u)
+    d.connect(outer.outputs.y, integ.inputs.u)
+    d.connect(sig.outputs.y, hold.inputs.u)
+    d.connect(plant.outputs.y, sampled.inputs.e)
+    d.connect(sampled.outputs.y, "scope.u")
+    return d
+
+
+def test_every_library_block_gives_the_same_result_in_both_backends():
+    d = library_diagram()
+    a = simulate(d, 2.0, dt=1e-3)
+    b = simulate(d, 2.0, dt=1e-3, backend="compiled")
+    assert b.meta["backend"] == "compiled"
+    np.testing.assert_array_equal(a.t, b.t)
+    worst = 0.0
+    for name in a:
+        assert a[name].shape == b[name].shape, name
+        worst = max(worst, float(np.max(np.abs(a[name] - b[name]))))
+    for name in a.states:
+        np.testing.assert_allclose(a.states[name], b.states[name], rtol=0, atol=1e-12)
+    print(f"numeric vs compiled, every signal: max difference {worst:.1e}")
+    assert worst < 1e-12
+    assert np.max(np.abs(a["sat.y"])) == pytest.approx(0.8)  # the saturation acted
+    np.testing.assert_array_equal(a.events["hold"], b.events["hold"])
+
+
+def test_robot_environment_and_controller_trace():
+    from admittance.analysis.examples import arm_in_contact
+
+    d = arm_in_contact()
+    a = simulate(d, 1.0, dt=1e-3)
+    b = simulate(d, 1.0, dt=1e-3, backend="compiled")
+    assert b.meta["backend"] == "compiled"
+    err = np.max(np.abs(a["robot.q"] - b["robot.q"]))
+    print(f"arm in contact, numeric vs compiled: {err:.1e} rad")
+    assert err < 1e-11
+
+
+def test_untraceable_block_warns_and_falls_back():
+    d = Diagram("python_math")
+    d.add(Signal(lambda t: math.exp(-t), shape=(), name="sig"), Integrator(name="i"))
+    d.connect("sig.y", "i.u")
+    compiled = CompiledDiagram(d.build())  # math.exp on a symbol silently gives NaN ...
+    with pytest.raises(UntraceableBlockError, match="block 'sig' cannot be traced"):
+        compiled.verify(0.0, np.zeros(1))  # ... which the check against numpy finds
+    with pytest.warns(BackendWarning, match="'sig'.*numeric backend instead"):
+        res = simulate(d, 1.0, dt=1e-3, backend="compiled")
+    assert res.meta["backend"] == "numeric"
+    assert res["i.y"][-1] == pytest.approx(1 - math.exp(-1.0), abs=1e-12)
+
+
+def test_nan_under_the_compiled_backend_is_diagnosed_numerically():
+    from admittance.blocks import SimulationError
+
+    d = Diagram("blowup")
+    one, den = d.add(Constant(1.0, name="one"), Signal(lambda t: 1.0 - t, shape=(), name="den"))
+    div, acc = d.add(Product("*/", name="div"), Integrator(name="acc"))
+    d.connect(one.outputs.y, div.inputs.u0)
+    d.connect(den.outputs.y, div.inputs.u1)
+    d.connect(div.outputs.y, acc.inputs.u)
+    with warnings.catch_warnings(), np.errstate(divide="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        with pytest.raises(SimulationError) as info:
+            simulate(d, 2.0, dt=0.125, backend="compiled")
+    assert info.value.block == "div" and info.value.time == pytest.approx(1.0)
+
+
+def test_compiled_backend_requires_rk4_and_reuses_its_functions():
+    d = Diagram("decay")
+    d.add(Integrator(initial=1.0, name="x"), Gain(-1.0, name="k"))
+    d.connect("x.y", "k.u")
+    d.connect("k.y", "x.u")
+    with pytest.raises(ValueError, match="rk4"):
+        simulate(d, 1.0, solver="adaptive", backend="compiled")
+    built = d.build()
+    simulate(built, 1.0, backend="compiled")
+    second = simulate(built, 1.0, backend="compiled")
+    assert second.meta["compile_time"] < 1e-3  # cached on the built diagram
+    assert second["x.y"][-1] == pytest.approx(math.exp(-1.0), abs=1e-12)
+
+
+def test_casadi_namespace_shapes_follow_numpy():
+    x = ca.SX.sym("x", 6)
+    m = casadi_xp.reshape(x, (2, 3))
+    f = ca.Function("f", [x], [m])
+    np.testing.assert_array_equal(np.asarray(f(np.arange(6.0))),
+                                  np.arange(6.0).reshape(2, 3))
+    obj = np.array([[x[0], x[1]], [x[2], x[3]]], dtype=object)
+    g = ca.Function("g", [x], [to_casadi(obj)])
+    np.testing.assert_array_equal(np.asarray(g(np.arange(6.0))), [[0, 1], [2, 3]])
+    w = casadi_xp.where(x[0] > 0, 1.0, -1.0)
+    assert float(ca.Function("w", [x], [w])(np.ones(6))) == 1.0
