@@ -36,7 +36,7 @@ from admittance.blocks.namespaces import casadi_xp, to_casadi
 from .build import BuiltDiagram
 from .engine import Engine
 
-__all__ = ["CompiledDiagram", "UntraceableBlockError", "BackendWarning"]
+__all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError"]
 
 
 class UntraceableBlockError(AdmittanceError, TypeError):
