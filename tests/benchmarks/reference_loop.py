@@ -18,6 +18,7 @@ import argparse
 import statistics
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import control as ct
@@ -111,12 +112,13 @@ def build_engine_diagram() -> Diagram:
 
 
 # -- the three implementations -------------------------------------------------
-def run_engine(built, solver="adaptive"):
+def run_engine(built, solver="adaptive", backend="numeric", jit=False):
     if solver == "adaptive":
         res = simulate(built, rm.T_END, solver="adaptive", method="RK45", rtol=rm.RTOL,
                        atol=rm.ATOL, log_dt=0.01)
     else:
-        res = simulate(built, rm.T_END, solver="rk4", dt=1e-3, log_every=10)
+        res = simulate(built, rm.T_END, solver="rk4", dt=1e-3, log_every=10, backend=backend,
+                       jit=jit)
     return (res.t, res["robot.q"], res["robot.qd"], res["observer.tau_hat"],
             res.meta["n_evaluations"])
 
@@ -189,6 +191,8 @@ def check(name, out):
 
 
 def main(argv=None):
+    # casadi notes once that numpy functions met casadi symbols (the model's np.cos)
+    warnings.filterwarnings("ignore", category=FutureWarning, module="casadi")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=7, help="timed runs per implementation")
     args = ap.parse_args(argv)
@@ -199,7 +203,10 @@ def main(argv=None):
                      ("block functions chained by hand", lambda: run_monolithic(rm.chained_rhs)),
                      ("python-control interconnect, RK45", lambda: run_control(csys)),
                      ("admittance engine, RK45", lambda: run_engine(built)),
-                     ("admittance engine, RK4 1 ms", lambda: run_engine(built, "rk4"))):
+                     ("admittance engine, RK4 1 ms", lambda: run_engine(built, "rk4")),
+                     ("compiled backend, RK4 1 ms", lambda: run_engine(built, "rk4", "compiled")),
+                     ("compiled + JIT, RK4 1 ms",
+                      lambda: run_engine(built, "rk4", "compiled", jit=True))):
         med, out = timed(fn, args.runs)
         rows.append((name, med, out))
     base, ctl = rows[0][1], rows[2][1]
@@ -210,6 +217,8 @@ def main(argv=None):
     for name, med, out in rows:
         print(f"  {name:34s} {med * 1e3:8.1f} ms {out[4]:7d} {med / out[4] * 1e6:8.1f} "
               f"{med / base:11.2f} {med / ctl:9.3f}")
+    print("  (compiled rows: the first, untimed run traces and compiles; the diagram's "
+          "compiled functions are cached on it)")
     ok = all([check(name, out) for name, _, out in rows])
     engine, chained = rows[3], rows[1]
     print(f"engine / python-control (RK45): {engine[1] / ctl:.3f}  (bar: <= 0.5)")
