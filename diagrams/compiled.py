@@ -157,6 +157,8 @@ class CompiledDiagram:
         self.offsets = np.cumsum([0] + [int(np.prod(s)) if s else 1
                                         for s in built.slot_shapes[: built.n_outputs]])
         self._segments: dict[int, ca.Function] = {}
+        self._integrators: dict[tuple, ca.Function] = {}
+        self._output_maps: dict[int, ca.Function] = {}
         # one RK4 step from (t_k, x_k); logs the outputs at the step's start
         h = ca.SX.sym("h")
         f = self.rhs
@@ -206,6 +208,42 @@ class CompiledDiagram:
         if n not in self._segments:
             self._segments[n] = self.step.mapaccum(f"rk4_{n}", n)
         return self._segments[n]
+
+    def cvodes(self, tau: tuple[float, ...], rtol: float, atol: float) -> ca.Function:
+        """A CVODES integrator (BDF, exact Jacobian by CasADi's AD) over one segment.
+
+        Time is scaled to ``tau`` in [0, 1] with ``t = ta + tau * length``, so
+        every segment with the same relative output grid shares one integrator.
+        """
+        key = (tau, rtol, atol)
+        if key not in self._integrators:
+            ta, length, s = ca.SX.sym("ta"), ca.SX.sym("length"), ca.SX.sym("tau")
+            xd = ca.vertcat(*self.xd) if self.xd else ca.SX.zeros(0, 1)
+            ode = length * self.rhs(ta + s * length, self.x, *self.xd)
+            dae = {"x": self.x, "p": ca.vertcat(ta, length, xd), "t": s, "ode": ode}
+            self._integrators[key] = ca.integrator(
+                "cvodes_segment", "cvodes", dae, 0.0, list(tau[1:]),
+                {"reltol": rtol, "abstol": atol, "max_num_steps": 100000})
+        return self._integrators[key]
+
+    def run_cvodes(self, x0: np.ndarray, ta: float, tb: float, t_eval: np.ndarray,
+                   rtol: float, atol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """States and outputs at ``t_eval`` (which starts at ``ta`` and ends at ``tb``)."""
+        length = tb - ta
+        tau = tuple(np.round((t_eval - ta) / length, 14).tolist())
+        xd = self.discrete_values()
+        p = np.concatenate([[ta, length], *xd]) if xd else np.array([ta, length])
+        res = self.cvodes(tau, rtol, atol)(x0=x0, p=p)
+        xs = np.concatenate([x0.reshape(-1, 1),
+                             np.asarray(res["xf"], dtype=float).reshape(self.engine.nx, -1)],
+                            axis=1)
+        n = len(t_eval)
+        if n not in self._output_maps:
+            self._output_maps[n] = self.outputs.map(n)
+        ys = np.asarray(self._output_maps[n](t_eval.reshape(1, -1), xs,
+                                             *[np.tile(v.reshape(-1, 1), (1, n)) for v in xd]),
+                        dtype=float).reshape(-1, n)
+        return xs.T, ys.T, xs[:, -1].copy()
 
     def discrete_values(self) -> list[np.ndarray]:
         """The engine's current discrete states, flattened row-major."""

@@ -253,8 +253,10 @@ def simulate(
     if not (math.isfinite(t_start) and math.isfinite(t_final) and t_final > t_start):
         raise ValueError(f"need finite t_final > t_start, got t_start={t_start}, "
                          f"t_final={t_final}")
-    if solver not in ("rk4", "adaptive"):
-        raise ValueError(f"solver must be 'rk4' or 'adaptive', got {solver!r}")
+    if solver not in ("rk4", "adaptive", "cvodes"):
+        raise ValueError(f"solver must be 'rk4', 'adaptive' or 'cvodes', got {solver!r}")
+    if solver == "cvodes" and backend != "compiled":
+        raise ValueError("solver='cvodes' integrates the traced diagram: use backend='compiled'")
     if solver == "rk4" and not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite, got {dt!r}")
     if int(log_every) < 1:
@@ -263,8 +265,8 @@ def simulate(
         raise ValueError(f"log_dt must be positive and finite, got {log_dt!r}")
     if backend not in ("numeric", "compiled"):
         raise ValueError(f"backend must be 'numeric' or 'compiled', got {backend!r}")
-    if backend == "compiled" and solver != "rk4":
-        raise ValueError("the compiled backend integrates with solver='rk4'")
+    if backend == "compiled" and solver == "adaptive":
+        raise ValueError("the compiled backend integrates with solver='rk4' or 'cvodes'")
 
     compiled = None
     if backend == "compiled":
@@ -304,6 +306,8 @@ def simulate(
         meta.update(jit=jit, compile_time=compile_time)
     if solver == "rk4":
         meta.update(dt=dt, log_every=int(log_every))
+    elif solver == "cvodes":
+        meta.update(rtol=rtol, atol=atol, log_dt=log_dt)
     else:
         meta.update(method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt)
 
@@ -312,7 +316,9 @@ def simulate(
     engine.checked_rhs(t_start, x)
     run = _run_rk4 if solver == "rk4" else _run_adaptive
     if compiled is not None:
-        run = _run_rk4_compiled
+        run = _run_rk4_compiled if solver == "rk4" else _run_cvodes
+    elif solver == "cvodes":  # could not trace: scipy's BDF is the numeric stiff solver
+        run, method = _run_adaptive, "BDF"
     try:
         nfev = run(engine, log, x, t_start, t_final, events, dt=dt, log_every=int(log_every),
                    method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt,
@@ -405,6 +411,40 @@ def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: f
     engine.checked_outputs(t1, x, *_last(log))
     log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
     return nfev + 1
+
+
+def _run_cvodes(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
+                events: list, *, rtol: float, atol: float, log_dt: float | None,
+                compiled: Any, **_: Any) -> int:
+    """CVODES (BDF with the exact Jacobian) between update times; updates in Python."""
+    ev = {t: due for t, due in events}
+    bounds = sorted({t0, t1, *[t for t in ev if t0 < t < t1]})
+    step = log_dt if log_dt is not None else (t1 - t0) / 1000
+    grid = t0 + step * np.arange(math.floor((t1 - t0) / step + 1e-9) + 1)
+    for seg in range(len(bounds) - 1):
+        ta, tb = bounds[seg], bounds[seg + 1]
+        if ta in ev:
+            x = _do_updates(engine, log, ta, x, ev[ta])
+        inside = grid[(grid > ta + 1e-12 * max(1.0, abs(ta)))
+                      & (grid < tb - 1e-12 * max(1.0, abs(tb)))]
+        t_eval = np.concatenate([[ta], inside, [tb]])
+        try:
+            states, ys, x_new = compiled.run_cvodes(x, ta, tb, t_eval, rtol, atol)
+        except RuntimeError as exc:  # CVODES gave up (e.g. a non-finite derivative)
+            engine.checked_rhs(ta, x)
+            raise SimulationError(f"CVODES failed between t = {ta:.9g} and {tb:.9g} s: {exc}",
+                                  time=ta) from exc
+        if not (np.isfinite(states).all() and np.isfinite(ys).all()):
+            engine.checked_rhs(ta, x)
+            raise SimulationError(f"CVODES produced non-finite values between t = {ta:.9g} "
+                                  f"and {tb:.9g} s", time=ta)
+        log.add_chunk(t_eval[:-1], states[:-1], ys[:-1])
+        x = x_new
+    if t1 in ev:
+        x = _do_updates(engine, log, t1, x, ev[t1])
+    engine.checked_outputs(t1, x, *_last(log))
+    log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
+    return 0
 
 
 def _last(log: _Log) -> tuple[list | None, float | None]:

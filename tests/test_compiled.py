@@ -145,3 +145,27 @@ def test_casadi_namespace_shapes_follow_numpy():
     np.testing.assert_array_equal(np.asarray(g(np.arange(6.0))), [[0, 1], [2, 3]])
     w = casadi_xp.where(x[0] > 0, 1.0, -1.0)
     assert float(ca.Function("w", [x], [w])(np.ones(6))) == 1.0
+
+
+def test_cvodes_on_the_compiled_diagram_meets_its_tolerance_with_updates():
+    from test_closed_form import mass_spring_damper
+    from test_discrete import ResettingIntegrator
+
+    omega, zeta = 2.0, 0.05
+    res = simulate(mass_spring_damper(omega, zeta), 10.0, solver="cvodes", backend="compiled",
+                   rtol=1e-10, atol=1e-12, log_dt=0.01)
+    wd = omega * np.sqrt(1 - zeta**2)
+    exact = np.exp(-zeta * omega * res.t) * (np.cos(wd * res.t)
+                                             + zeta * omega / wd * np.sin(wd * res.t))
+    err = np.max(np.abs(res["x.y"] - exact))
+    print(f"CVODES rtol 1e-10 vs analytic: {err:.1e}")
+    assert err < 1e-7 and len(res.t) == 1001
+
+    d = Diagram("events")
+    one, acc = d.add(Constant(1.0, name="one"), ResettingIntegrator([0.123, 0.5, 0.777]))
+    d.connect(one.outputs.y, acc.inputs.u)
+    res = simulate(d, 1.0, solver="cvodes", backend="compiled", rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(res.at("acc.last", 0.9), 0.777 - 0.5, atol=1e-9)
+    np.testing.assert_allclose(res["acc.integral"][-1], 1.0 - 0.777, atol=1e-9)
+    with pytest.raises(ValueError, match="backend='compiled'"):
+        simulate(d, 1.0, solver="cvodes")

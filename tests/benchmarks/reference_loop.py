@@ -113,6 +113,10 @@ def build_engine_diagram() -> Diagram:
 
 # -- the three implementations -------------------------------------------------
 def run_engine(built, solver="adaptive", backend="numeric", jit=False):
+    if solver == "cvodes":
+        res = simulate(built, rm.T_END, solver="cvodes", backend="compiled", rtol=rm.RTOL,
+                       atol=rm.ATOL, log_dt=0.01)
+        return (res.t, res["robot.q"], res["robot.qd"], res["observer.tau_hat"], 0)
     if solver == "adaptive":
         res = simulate(built, rm.T_END, solver="adaptive", method="RK45", rtol=rm.RTOL,
                        atol=rm.ATOL, log_dt=0.01)
@@ -206,7 +210,8 @@ def main(argv=None):
                      ("admittance engine, RK4 1 ms", lambda: run_engine(built, "rk4")),
                      ("compiled backend, RK4 1 ms", lambda: run_engine(built, "rk4", "compiled")),
                      ("compiled + JIT, RK4 1 ms",
-                      lambda: run_engine(built, "rk4", "compiled", jit=True))):
+                      lambda: run_engine(built, "rk4", "compiled", jit=True)),
+                     ("compiled, CVODES BDF", lambda: run_engine(built, "cvodes"))):
         med, out = timed(fn, args.runs)
         rows.append((name, med, out))
     base, ctl = rows[0][1], rows[2][1]
@@ -215,8 +220,9 @@ def main(argv=None):
     print(f"  {'implementation':34s} {'median':>10s} {'evals':>7s} {'us/eval':>8s} "
           f"{'/monolithic':>11s} {'/control':>9s}")
     for name, med, out in rows:
-        print(f"  {name:34s} {med * 1e3:8.1f} ms {out[4]:7d} {med / out[4] * 1e6:8.1f} "
-              f"{med / base:11.2f} {med / ctl:9.3f}")
+        per_eval = f"{med / out[4] * 1e6:8.1f}" if out[4] else f"{'-':>8s}"
+        print(f"  {name:34s} {med * 1e3:8.1f} ms {out[4] or '-':>7} {per_eval} "
+              f"{med / base:11.3f} {med / ctl:9.4f}")
     print("  (compiled rows: the first, untimed run traces and compiles; the diagram's "
           "compiled functions are cached on it)")
     ok = all([check(name, out) for name, _, out in rows])
