@@ -6,6 +6,7 @@ Compose blocks into a :class:`Diagram`, wire ports with
 :mod:`admittance.diagrams.simulator`.
 """
 
+from .batch import simulate_batch
 from .build import BuiltDiagram, build_diagram
 from .diagram import Diagram
 from .drawing import draw_diagram, to_dot
@@ -24,5 +25,6 @@ __all__ = [
     "load_result",
     "plot_signals",
     "simulate",
+    "simulate_batch",
     "to_dot",
 ]

@@ -88,12 +88,34 @@ class CompiledDiagram:
     jit
         Compile the functions to C with the system compiler (CasADi's JIT);
         pays off for long runs, costs seconds of compile time.
+    symbolic
+        Numeric parameters (``"block.param"``) kept as symbols instead of
+        constants: they become the last input ``p`` of ``rhs``, ``outputs``
+        and ``step`` (stacked row-major, in the order given), which is how a
+        batch of copies with different parameters runs in one call.
     """
 
-    def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False):
+    def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False,
+                 symbolic: tuple[str, ...] = ()):
         self.built = built
         self.engine = Engine(built, params)
         eng = self.engine
+        self.symbolic = tuple(symbolic)
+        leaf_params = list(eng.params)
+        syms = []
+        for key in self.symbolic:
+            block, _, name = key.rpartition(".")
+            leaf = built.leaf(block)
+            value = leaf_params[leaf.index].as_dict().get(name)
+            if not isinstance(value, np.ndarray):
+                raise UntraceableBlockError(block, f"parameter '{name}' is not a numeric array "
+                                            "and cannot be a batch parameter")
+            sym = ca.SX.sym(key.replace(".", "_"), value.size)
+            syms.append(sym)
+            values = leaf_params[leaf.index].as_dict()
+            values[name] = _view(sym, value.shape)
+            leaf_params[leaf.index] = type(leaf_params[leaf.index])(values)
+        self.p = ca.vertcat(*syms) if syms else ca.SX.zeros(0, 1)
         self.t = ca.SX.sym("t")
         self.x = ca.SX.sym("x", eng.nx)
         self.xd = [ca.SX.sym(f"xd{k}", int(np.prod(leaf.block.discrete_shape)))
@@ -118,7 +140,7 @@ class CompiledDiagram:
         for leaf, ports in built.groups:
             b = leaf.block
             u = tuple(_view(signals[i], built.slot_shapes[i]) for i in leaf.input_slots)
-            p = eng.params[leaf.index]
+            p = leaf_params[leaf.index]
             try:
                 values = output_tuple(b, call_output(b, self.t, state(leaf), dstate(leaf), u, p,
                                                      casadi_xp))
@@ -137,7 +159,7 @@ class CompiledDiagram:
                 continue
             b = leaf.block
             u = tuple(_view(signals[i], built.slot_shapes[i]) for i in leaf.input_slots)
-            p = eng.params[leaf.index]
+            p = leaf_params[leaf.index]
             try:
                 if b.category == "continuous":
                     d = b.derivative(self.t, state(leaf), u, p, casadi_xp)
@@ -149,7 +171,7 @@ class CompiledDiagram:
             derivs.append(_flat(d, b.state_shape, "derivative", leaf.name))
         dx = ca.vertcat(*derivs) if derivs else ca.SX.zeros(0, 1)
         y = ca.vertcat(*signals[: built.n_outputs])
-        args = [self.t, self.x, *self.xd]
+        args = [self.t, self.x, *self.xd, self.p]
         opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} \
             if jit else {}
         self.rhs = ca.Function("rhs", args, [dx])
@@ -163,15 +185,19 @@ class CompiledDiagram:
         h = ca.SX.sym("h")
         f = self.rhs
         xd = self.xd
-        k1 = f(self.t, self.x, *xd)
-        k2 = f(self.t + h / 2, self.x + h / 2 * k1, *xd)
-        k3 = f(self.t + h / 2, self.x + h / 2 * k2, *xd)
-        k4 = f(self.t + h, self.x + h * k3, *xd)
+        pp = self.p
+        k1 = f(self.t, self.x, *xd, pp)
+        k2 = f(self.t + h / 2, self.x + h / 2 * k1, *xd, pp)
+        k3 = f(self.t + h / 2, self.x + h / 2 * k2, *xd, pp)
+        k4 = f(self.t + h, self.x + h * k3, *xd, pp)
         x_next = self.x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         # With jit, the step is compiled to C once; the segments below loop
         # over it in CasADi's virtual machine, so no segment needs compiling.
-        self.step = ca.Function("rk4_step", [self.x, self.t, h, *xd],
-                                [x_next, self.outputs(self.t, self.x, *xd)], opts)
+        self.step = ca.Function("rk4_step", [self.x, self.t, h, *xd, pp],
+                                [x_next, self.outputs(self.t, self.x, *xd, pp)], opts)
+        self.p_value = np.concatenate(
+            [np.ravel(eng.params[built.leaf(k.rpartition(".")[0]).index][k.rpartition(".")[2]])
+             for k in self.symbolic]) if self.symbolic else np.zeros(0)
 
     # Segments are built for these lengths only, and longer runs are cut into
     # them: building a mapaccum costs ~10 us per step, so building one per
@@ -197,7 +223,8 @@ class CompiledDiagram:
                 raise UntraceableBlockError(name.rpartition(".")[0], (
                     f"its traced output '{name}' is {a} at t = {t:g}, the numeric one {b} "
                     "(Python math or float() on a signal?)"))
-        dx = np.asarray(self.rhs(t, x, *self.discrete_values()), dtype=float).ravel()
+        dx = np.asarray(self.rhs(t, x, *self.discrete_values(), self.p_value),
+                        dtype=float).ravel()
         if not np.allclose(dx, dx_num, rtol=1e-9, atol=1e-12):
             i = int(np.argmax(np.abs(dx - dx_num)))
             raise UntraceableBlockError(eng.locate_state(i).split("[")[0], (
@@ -219,7 +246,7 @@ class CompiledDiagram:
         if key not in self._integrators:
             ta, length, s = ca.SX.sym("ta"), ca.SX.sym("length"), ca.SX.sym("tau")
             xd = ca.vertcat(*self.xd) if self.xd else ca.SX.zeros(0, 1)
-            ode = length * self.rhs(ta + s * length, self.x, *self.xd)
+            ode = length * self.rhs(ta + s * length, self.x, *self.xd, self.p_value)
             dae = {"x": self.x, "p": ca.vertcat(ta, length, xd), "t": s, "ode": ode}
             self._integrators[key] = ca.integrator(
                 "cvodes_segment", "cvodes", dae, 0.0, list(tau[1:]),
@@ -241,7 +268,8 @@ class CompiledDiagram:
         if n not in self._output_maps:
             self._output_maps[n] = self.outputs.map(n)
         ys = np.asarray(self._output_maps[n](t_eval.reshape(1, -1), xs,
-                                             *[np.tile(v.reshape(-1, 1), (1, n)) for v in xd]),
+                                             *[np.tile(v.reshape(-1, 1), (1, n)) for v in xd],
+                                             np.tile(self.p_value.reshape(-1, 1), (1, n))),
                         dtype=float).reshape(-1, n)
         return xs.T, ys.T, xs[:, -1].copy()
 
@@ -259,7 +287,8 @@ class CompiledDiagram:
         x, done = x0, 0
         for size in self.CHUNKS:
             while n - done >= size:
-                xs, ys = self.segment(size)(x, times[done:done + size].reshape(1, -1), h, *xd)
+                xs, ys = self.segment(size)(x, times[done:done + size].reshape(1, -1), h, *xd,
+                                            self.p_value)
                 xs = np.asarray(xs, dtype=float).reshape(self.engine.nx, size)
                 xs_parts.append(xs)
                 ys_parts.append(np.asarray(ys, dtype=float).reshape(-1, size))
@@ -270,7 +299,8 @@ class CompiledDiagram:
         return times, states, np.concatenate(ys_parts, axis=1).T, xs[:, -1].copy()
 
     def output_row(self, t: float, x: np.ndarray) -> np.ndarray:
-        return np.asarray(self.outputs(t, x, *self.discrete_values()), dtype=float).ravel()
+        return np.asarray(self.outputs(t, x, *self.discrete_values(), self.p_value),
+                          dtype=float).ravel()
 
 
 def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool) -> CompiledDiagram | None:

@@ -169,3 +169,27 @@ def test_cvodes_on_the_compiled_diagram_meets_its_tolerance_with_updates():
     np.testing.assert_allclose(res["acc.integral"][-1], 1.0 - 0.777, atol=1e-9)
     with pytest.raises(ValueError, match="backend='compiled'"):
         simulate(d, 1.0, solver="cvodes")
+
+
+def test_batch_of_copies_equals_separate_runs():
+    from admittance.analysis.examples import arm_in_contact
+    from admittance.diagrams import simulate_batch
+
+    d = arm_in_contact()
+    stiff = [0.5, 1.0, 4.0]
+    q0s = [[2.6, -2.6], [1.0, 0.5], [0.3, 0.0]]
+    params = [{"environment.stiffness": k} for k in stiff]
+    starts = [{"robot": np.r_[q, 0.0, 0.0]} for q in q0s]
+    runs = simulate_batch(d, 0.5, params=params, initial_states=starts, dt=1e-3)
+    assert len(runs) == 3 and runs[0].meta["backend"] == "compiled-batch"
+    for run, p, x0 in zip(runs, params, starts):
+        ref = simulate(d, 0.5, dt=1e-3, params=p, initial_state=x0)
+        np.testing.assert_array_equal(run.t, ref.t)
+        for name in ("robot.q", "environment.tau_ext", "scope.tau"):
+            np.testing.assert_allclose(run[name], ref[name], rtol=0, atol=1e-11)
+    # the copies really differ
+    assert abs(runs[0]["robot.q"][-1, 0] - runs[2]["robot.q"][-1, 0]) > 1e-3
+    with pytest.raises(ValueError, match="same parameters"):
+        simulate_batch(d, 0.5, params=[{"environment.stiffness": 1.0}, {}])
+    with pytest.raises(Exception, match="stiffness"):
+        simulate_batch(d, 0.5, params=[{"environment.stiffness": -1.0}])
