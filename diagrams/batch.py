@@ -85,7 +85,8 @@ def simulate_batch(
     has_discrete = any(leaf.block.category in ("discrete", "hybrid") for leaf in built.leaves)
     if backend == "numeric" or has_discrete:
         return [simulate(built, t_final, dt=dt, log_every=log_every, params=p,
-                         initial_state=x0, backend=backend) for p, x0 in zip(params, initial_states)]
+                         initial_state=x0, backend=backend)
+                for p, x0 in zip(params, initial_states)]
     return _vectorized(built, t_final, keys, params, initial_states, dt, int(log_every))
 
 
