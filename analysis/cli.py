@@ -1,5 +1,11 @@
 """The ``admittance`` command.
 
+``admittance sweep --set KEY=V1,V2 [--set ...] [--out DIR] [--workers N] [--scheduler ADDR]``
+    Run the example study on every combination of the given scenario keys
+    (see :mod:`admittance.analysis.sweep`), locally in parallel or on a Dask
+    cluster; each point's result is written as it finishes, and a rerun
+    computes only the missing points.
+
 ``admittance example [--out DIR] [--t-final T] [--dt DT]``
     Simulate the example diagram :func:`admittance.analysis.examples.arm_in_contact`
     (the Table I arm under PD + gravity compensation, tracking the paper's
@@ -72,6 +78,36 @@ def _example(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_set(items: list[str]) -> dict[str, list]:
+    import tomllib
+
+    grid: dict[str, list] = {}
+    for item in items:
+        key, eq, values = item.partition("=")
+        if not eq or not values:
+            raise SystemExit(f"admittance sweep: --set needs KEY=V1,V2,..., got {item!r}")
+        # values are TOML literals (numbers, [lists], "strings"); nothing is executed
+        grid[key.strip()] = tomllib.loads(f"v = [{values}]")["v"]
+    return grid
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from .scenario import ScenarioError
+    from .sweep import example_tracking_task, grid_points, run_sweep
+
+    try:
+        points = grid_points(_parse_set(args.set))
+    except ScenarioError as exc:
+        print(f"admittance sweep: {exc}", file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    res = run_sweep(example_tracking_task, points, args.out, workers=args.workers,
+                    scheduler=args.scheduler)
+    print(f"sweep done in {time.perf_counter() - start:.1f} s: {len(res.computed)} computed, "
+          f"{len(res.reused)} reused, {len(res.failed)} failed; results in {args.out}/points")
+    return 1 if res.failed else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``admittance`` console script."""
     parser = argparse.ArgumentParser(prog="admittance", description=__doc__.splitlines()[0])
@@ -81,6 +117,13 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("--t-final", type=float, default=20.0, help="simulated time [s]")
     ex.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
     ex.set_defaults(run=_example)
+    sw = sub.add_parser("sweep", help="run the example study over a grid of scenario keys")
+    sw.add_argument("--set", action="append", required=True, metavar="KEY=V1,V2",
+                    help="a scenario key and its values, e.g. environment.stiffness=0.5,1,2")
+    sw.add_argument("--out", default="admittance-sweep", help="output folder")
+    sw.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
+    sw.add_argument("--scheduler", default=None, help="Dask scheduler address")
+    sw.set_defaults(run=_sweep)
     args = parser.parse_args(argv)
     if getattr(args, "t_final", 1.0) <= 0 or getattr(args, "dt", 1.0) <= 0:
         parser.error("--t-final and --dt must be positive")

@@ -8,6 +8,8 @@ contact with the joint-space damping-stiffness environment of Section IV-A
 
 from __future__ import annotations
 
+from typing import Any
+
 from admittance.blocks import (
     ArmModel,
     ArmParameters,
@@ -22,8 +24,9 @@ from admittance.diagrams import Diagram
 __all__ = ["arm_in_contact"]
 
 
-def arm_in_contact(kp: float = 100.0, kd: float = 20.0, damping: float = 0.01,
-                   stiffness: float = 1.0, q0: tuple[float, float] = (2.6, -2.6)) -> Diagram:
+def arm_in_contact(kp: float = 100.0, kd: float = 20.0, damping: Any = 0.01,
+                   stiffness: Any = 1.0, q0: tuple[float, float] = (2.6, -2.6),
+                   rest: tuple[float, float] = (0.3, 0.0)) -> Diagram:
     """The arm, the environment, the desired trajectory and a PD + gravity controller.
 
     Parameters
@@ -31,9 +34,12 @@ def arm_in_contact(kp: float = 100.0, kd: float = 20.0, damping: float = 0.01,
     kp, kd
         PD gains of the controller (per joint).
     damping, stiffness
-        ``C_E`` and ``G_E`` of the environment, resting at ``[0.3, 0.0]``.
+        ``C_E`` and ``G_E`` of the environment: scalars, per-joint lists or matrices.
     q0
         Initial joint angles (the paper's tracking scenario starts at ``[2.6, -2.6]``).
+    rest
+        The environment's rest position; the desired trajectory decays to the
+        paper's ``[0.3, 0.0]``.
 
     Returns
     -------
@@ -54,7 +60,7 @@ def arm_in_contact(kp: float = 100.0, kd: float = 20.0, damping: float = 0.01,
     desired = d.add(DesiredTrajectory.paper(name="desired"))
     ctrl = d.add(PDGravity(model, kp=kp, kd=kd, name="controller"))
     robot = d.add(Robot(model, q0=list(q0), name="robot"))
-    env = d.add(JointDampingStiffness(damping, stiffness, q0=[0.3, 0.0], name="environment"))
+    env = d.add(JointDampingStiffness(damping, stiffness, q0=list(rest), name="environment"))
     scope = d.add(Logger({"q": 2, "q_d": 2, "tau": 2, "tau_ext": 2},
                          units={"q": "rad", "q_d": "rad", "tau": "N m", "tau_ext": "N m"},
                          name="scope"))

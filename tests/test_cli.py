@@ -32,3 +32,13 @@ def test_console_script_is_installed_and_rejects_bad_arguments():
     assert proc.returncode == 2 and "must be positive" in proc.stderr
     with pytest.raises(SystemExit):
         main(["nonsense"])
+
+
+def test_sweep_command(tmp_path, capsys):
+    args = ["sweep", "--set", "environment.stiffness=0.5,2", "--set", "durations.tracking=0.2",
+            "--set", "solver.dt=0.002", "--out", str(tmp_path), "--workers", "1"]
+    assert main(args) == 0
+    assert "2 computed" in capsys.readouterr().out
+    assert main(args) == 0
+    assert "0 computed, 2 reused" in capsys.readouterr().out
+    assert main(["sweep", "--set", "environment.stifness=1", "--out", str(tmp_path)]) == 2
