@@ -1,0 +1,41 @@
+"""Report folders are written all at once; pages are self-contained."""
+
+import json
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+
+from admittance.analysis.report import ReportFolder, figure_png, html_report, html_table
+
+
+def test_folder_appears_only_on_success_and_replaces_the_old_one(tmp_path):
+    out = tmp_path / "report"
+    with ReportFolder(out) as f:
+        f.write_json("results.json", {"K": np.array([[1.0, 2.0]]), "n": np.int64(3)})
+    assert json.loads((out / "results.json").read_text()) == {"K": [[1.0, 2.0]], "n": 3}
+    with pytest.raises(RuntimeError, match="study failed"), ReportFolder(out) as f:
+        f.write_text("report.html", "half")
+        raise RuntimeError("study failed")
+    assert sorted(p.name for p in out.iterdir()) == ["results.json"]  # old report intact
+    assert [p.name for p in tmp_path.iterdir()] == ["report"]  # no temporary left
+    with ReportFolder(out) as f:
+        f.write_text("report.html", "new")
+    assert sorted(p.name for p in out.iterdir()) == ["report.html"]
+
+
+def test_non_finite_numbers_become_strings_in_json(tmp_path):
+    with ReportFolder(tmp_path / "r") as f:
+        f.write_json("x.json", {"bad": np.array([np.nan, np.inf, 1.0])})
+    assert json.loads((tmp_path / "r" / "x.json").read_text()) == {"bad": ["nan", "inf", 1.0]}
+
+
+def test_html_page_embeds_figures_and_tables():
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    png = figure_png(fig)
+    assert png[:4] == b"\x89PNG"
+    page = html_report("Title <x>", [("Table", html_table(["a", "b"], [["K1", 0.41421356]]))],
+                       [("Fig. 1", png)])
+    assert "Title &lt;x&gt;" in page and "<td>0.414214</td>" in page
+    assert "data:image/png;base64," in page and "src='http" not in page
