@@ -32,6 +32,7 @@ from .evaluate import BlockEvaluation, evaluate_block
 from .gain import Gain
 from .integrator import Integrator
 from .logger import Logger
+from .observer import MomentumObserver, ObserverGain, observer_gain, observer_transfer
 from .pd_gravity import PDGravity
 from .product import Product
 from .robot import Robot
@@ -71,6 +72,8 @@ __all__ = [
     "JointMassDampingStiffness",
     "LinearSystem",
     "Logger",
+    "MomentumObserver",
+    "ObserverGain",
     "PDGravity",
     "Parameters",
     "Port",
@@ -90,4 +93,6 @@ __all__ = [
     "ZeroOrderHold",
     "evaluate_block",
     "generate_arm_model",
+    "observer_gain",
+    "observer_transfer",
 ]

@@ -97,6 +97,14 @@ class CompiledDiagram:
 
     def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False,
                  symbolic: tuple[str, ...] = ()):
+        # numpy parameters meeting CasADi symbols make casadi note, once, that
+        # it keeps its legacy numpy behaviour; that behaviour is what tracing uses
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=FutureWarning, module="casadi")
+            self._trace(built, params, jit, symbolic)
+
+    def _trace(self, built: BuiltDiagram, params: Any, jit: bool,
+               symbolic: tuple[str, ...]) -> None:
         self.built = built
         self.engine = Engine(built, params)
         eng = self.engine

@@ -1,0 +1,613 @@
+"""Computational adaptive optimal control: the data-driven core of Algorithm 1 (eqs. 24-32).
+
+For an unknown linear system ``xi' = A xi + B u`` (``xi`` of size ``m``, ``u`` of
+size ``r``) run under a *behaviour* input ``u`` (e.g. ``u = -K0 xi + phi`` with
+exploration noise ``phi``), off-policy policy iteration (Jiang and Jiang,
+2012; the paper's eq. 31) learns the LQR gain of the cost
+``int xi^T Q xi + u^T R u dt`` from measured data alone.
+
+Derivation
+----------
+Write the dynamics around a policy ``K_k``: ``xi' = (A - B K_k) xi + B (u + K_k
+xi)``.  If ``P_k`` solves ``(A - B K_k)^T P_k + P_k (A - B K_k) = -Q_k`` with
+``Q_k = Q + K_k^T R K_k`` and ``K_{k+1} = R^-1 B^T P_k`` (Kleinman's
+iteration), then along any trajectory::
+
+    d/dt (xi^T P_k xi) = -xi^T Q_k xi + 2 (u + K_k xi)^T R K_{k+1} xi,
+
+in which ``A`` and ``B`` no longer appear.  Integrated over a data interval
+``[t_j, t_{j+1}]`` and vectorized with the column-major ``vec`` and the
+identity ``a^T X b = (b (x) a)^T vec(X)``::
+
+    (xi (x) xi)^T|_{t_j}^{t_{j+1}} vec(P_k)
+        - 2 [int (xi (x) xi)^T dt (I_m (x) K_k^T R) + int (xi (x) u)^T dt (I_m (x) R)]
+          vec(K_{k+1})
+        = -int (xi (x) xi)^T dt vec(Q_k).
+
+Stacking ``l`` intervals gives eq. (32), ``Theta_k [vech(P_k); vec(K_{k+1})] =
+Xi_k``, with ``Theta_k = [delta_xixi D, -2 I_xixi (I_m (x) K_k^T R) - 2 I_xiu
+(I_m (x) R)]`` and ``Xi_k = -I_xixi vec(Q_k)``, where ``D`` is the duplication
+matrix (``vec(P) = D vech(P)``): symmetric ``P`` has only ``m (m + 1) / 2``
+unknowns, and ``delta_xixi D`` adds the two columns of each off-diagonal pair
+(the paper's ``xi_bar`` with ``P_hat``'s doubled off-diagonal entries is the
+same thing).  Each step solves it in the least-squares sense (eq. 31).
+
+Data layout (full Kronecker products, row ``j`` for interval ``j``)
+--------------------------------------------------------------------
+``delta_xixi`` ``(l, m*m)``
+    ``kron(xi, xi)(t_{j+1}) - kron(xi, xi)(t_j)``;
+``I_xixi`` ``(l, m*m)``
+    ``int_{t_j}^{t_{j+1}} kron(xi, xi) dt``;
+``I_xiu`` ``(l, m*r)``
+    ``int_{t_j}^{t_{j+1}} kron(xi, u) dt`` (``xi`` first, as in eq. 29).
+
+``numpy.kron`` has this ordering; ``vec`` is column-major
+(``K.reshape(-1, order="F")``).  Rows of several episodes may be stacked
+(:func:`concatenate_data`): the relation holds interval by interval.
+
+Examples
+--------
+Learn the LQR gain of the paper's scalar environment from exact data:
+
+>>> import numpy as np
+>>> from admittance.analysis.adp import linear_system_data, policy_iteration
+>>> from admittance.analysis.lqr import environment_lqr
+>>> sol = environment_lqr(0.01, 1.0, -1.0, 1.0, 1.0)
+>>> K0 = np.array([[-1.0, 0.1]])
+>>> data = linear_system_data(sol.A, sol.B, K0, [0.0, 0.2], np.linspace(0, 2, 41),
+...                           lambda t: [exploration_noise(t)])
+>>> res = policy_iteration(*data, sol.Q, sol.R, K0)
+>>> res.reason, res.rank, bool(np.abs(res.K - sol.K).max() < 1e-8)
+('converged', 5, True)
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .lqr import as_matrix, check_weight
+
+__all__ = [
+    "CONDITION_WARNING",
+    "RANK_TOLERANCE",
+    "IllConditionedDataWarning",
+    "IntervalData",
+    "PolicyIterate",
+    "PolicyIterationResult",
+    "RankDeficientDataError",
+    "concatenate_data",
+    "duplication_matrix",
+    "excitation_rank",
+    "exploration_noise",
+    "half_vec",
+    "iteration_system",
+    "linear_system_data",
+    "policy_iteration",
+    "unhalf_vec",
+]
+
+#: Condition number of the column-scaled ``Theta_k`` above which
+#: :func:`policy_iteration` warns: with data accurate to ``eps``, the learned
+#: ``P`` and ``K`` are accurate to about ``cond * eps`` (relative), so 1e8
+#: leaves at most about 1e-8 of double precision's 1e-16.
+CONDITION_WARNING = 1e8
+
+#: Singular values of the column-scaled ``[I_xixi, I_xiu]`` below this
+#: fraction of the largest count as zero in the rank condition (eq. 30).
+#: Exactly collinear data (proportional signals) leave singular values near
+#: 1e-16; ``1e-10`` is far above that rounding and far below any excitation
+#: worth learning from (which the condition warning then judges).
+RANK_TOLERANCE = 1e-10
+
+
+class RankDeficientDataError(ValueError):
+    """The data do not satisfy the rank condition (eq. 30): some directions are not excited.
+
+    Attributes
+    ----------
+    rank, needed : int
+        The rank found and the rank required, ``m (m + 1) / 2 + m r``.
+    """
+
+    def __init__(self, message: str, rank: int, needed: int):
+        super().__init__(message)
+        self.rank = rank
+        self.needed = needed
+
+
+class IllConditionedDataWarning(RuntimeWarning):
+    """The least-squares problem of a policy-iteration step is ill-conditioned."""
+
+
+# -- vectorization helpers ----------------------------------------------------------------
+
+
+def _pairs(m: int) -> list[tuple[int, int]]:
+    # Row-wise upper triangle, the paper's order: (0,0), (0,1), ..., (0,m-1), (1,1), ...
+    return [(i, j) for i in range(m) for j in range(i, m)]
+
+
+def duplication_matrix(m: int) -> np.ndarray:
+    """The ``m^2 x m(m+1)/2`` matrix ``D`` with ``vec(P) = D half_vec(P)`` for symmetric ``P``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> P = np.array([[1.0, 2.0], [2.0, 5.0]])
+    >>> bool(np.all(duplication_matrix(2) @ half_vec(P) == P.reshape(-1, order="F")))
+    True
+    """
+    pairs = _pairs(m)
+    D = np.zeros((m * m, len(pairs)))
+    for c, (i, j) in enumerate(pairs):
+        D[j * m + i, c] = 1.0  # column-major position of P[i, j]
+        D[i * m + j, c] = 1.0  # ... and of P[j, i] (the same entry when i == j)
+    return D
+
+
+def half_vec(P: Any, *, doubled: bool = False) -> np.ndarray:
+    """Half-vectorization of a symmetric matrix, row-wise upper triangle.
+
+    ``[P11, P12, ..., P1m, P22, P23, ..., Pmm]``; with ``doubled=True`` the
+    off-diagonal entries are doubled, which is the paper's ``P_hat`` (eq. 29),
+    so that ``xi^T P xi = half_vec(outer(xi, xi)) . half_vec(P, doubled=True)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> half_vec(np.array([[1.0, 2.0], [2.0, 5.0]]))
+    array([1., 2., 5.])
+    >>> half_vec(np.array([[1.0, 2.0], [2.0, 5.0]]), doubled=True)
+    array([1., 4., 5.])
+    """
+    P = np.asarray(P, dtype=float)
+    if P.ndim != 2 or P.shape[0] != P.shape[1]:
+        raise ValueError(f"half_vec needs a square matrix, got shape {P.shape}")
+    v = np.array([P[i, j] for i, j in _pairs(P.shape[0])])
+    if doubled:
+        v = v * np.array([1.0 if i == j else 2.0 for i, j in _pairs(P.shape[0])])
+    return v
+
+
+def unhalf_vec(v: Any, m: int, *, doubled: bool = False) -> np.ndarray:
+    """The symmetric ``m x m`` matrix whose :func:`half_vec` is ``v`` (inverse of it).
+
+    Examples
+    --------
+    >>> unhalf_vec([1.0, 2.0, 5.0], 2)
+    array([[1., 2.],
+           [2., 5.]])
+    """
+    v = np.asarray(v, dtype=float).reshape(-1)
+    pairs = _pairs(m)
+    if v.shape != (len(pairs),):
+        raise ValueError(f"a half-vectorized {m} x {m} matrix has {len(pairs)} entries, got "
+                         f"{v.size}")
+    P = np.zeros((m, m))
+    for c, (i, j) in enumerate(pairs):
+        value = v[c] if (i == j or not doubled) else 0.5 * v[c]
+        P[i, j] = P[j, i] = value
+    return P
+
+
+def exploration_noise(t: Any, amplitude: float = 0.04, terms: int = 8, *, xp: Any = np) -> Any:
+    """Exploration noise of eq. (70): ``sum_{w=1..terms} (amplitude / w) sin(w t)``.
+
+    Parameters
+    ----------
+    t
+        Time [s], a number or an array (elementwise).
+    amplitude
+        Amplitude of the first harmonic (0.04 in the paper).
+    terms
+        Number of harmonics (8 in the paper).
+    xp
+        Array namespace (``sin``), so that a block can call it with its own ``xp``.
+
+    Notes
+    -----
+    Several inputs need *independent* signals (a rank condition with ``r > 1``):
+    give each a different time scale and shift, e.g.
+    ``exploration_noise(1.37 * t + 0.5)`` for the second; the same signal on
+    every input excites only one input direction.
+
+    Examples
+    --------
+    >>> import math
+    >>> t = 1.3
+    >>> direct = sum(0.04 / w * math.sin(w * t) for w in range(1, 9))
+    >>> bool(abs(exploration_noise(t) - direct) < 1e-15)
+    True
+    """
+    if not (isinstance(terms, (int, np.integer)) and terms >= 1):
+        raise ValueError(f"terms = {terms!r} must be a positive integer")
+    total = 0.0
+    for w in range(1, int(terms) + 1):
+        total = total + (amplitude / w) * xp.sin(w * t)
+    return total
+
+
+# -- data ---------------------------------------------------------------------------------
+
+
+class IntervalData(NamedTuple):
+    """The three data matrices of eq. (29), full Kronecker layout (see the module docstring)."""
+
+    delta_xixi: np.ndarray
+    I_xixi: np.ndarray
+    I_xiu: np.ndarray
+
+
+def concatenate_data(*datasets: IntervalData | tuple) -> IntervalData:
+    """Stack the rows of several data sets (episodes) into one.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = IntervalData(np.ones((2, 4)), np.ones((2, 4)), np.ones((2, 2)))
+    >>> concatenate_data(a, a).I_xiu.shape
+    (4, 2)
+    """
+    if not datasets:
+        raise ValueError("concatenate_data needs at least one data set")
+    return IntervalData(*(np.vstack([np.asarray(d[i], dtype=float) for d in datasets])
+                          for i in range(3)))
+
+
+def linear_system_data(A: Any, B: Any, K0: Any, x0: Any, times: Any,
+                       noise: Callable[[float], Any] | None = None, *, rtol: float = 1e-12,
+                       atol: float = 1e-14) -> IntervalData:
+    """Exact data of ``xi' = A xi + B u`` under ``u = -K0 xi + noise(t)``: a reference.
+
+    The integrals are extra states of the same ODE, integrated with
+    :func:`scipy.integrate.solve_ivp` (DOP853) restarted at every interval
+    boundary (``times``), so the data are accurate to about ``rtol``.
+
+    Parameters
+    ----------
+    A, B
+        The system, ``m x m`` and ``m x r``.
+    K0
+        Behaviour policy gain, ``r x m``.
+    x0
+        ``xi(times[0])``.
+    times
+        Interval boundaries ``t_0 < t_1 < ... < t_l``.
+    noise
+        ``noise(t) -> (r,)`` exploration added to the input; default none.
+    rtol, atol
+        Tolerances of the integration.
+
+    Returns
+    -------
+    IntervalData
+        ``l`` rows.
+
+    Examples
+    --------
+    >>> data = linear_system_data([[-1.0]], [[1.0]], [[0.0]], [1.0], [0.0, 1.0])
+    >>> round(float(data.I_xixi[0, 0]), 10)        # int_0^1 e^-2t dt
+    0.4323323584
+    """
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.atleast_2d(np.asarray(B, dtype=float))
+    K0 = np.atleast_2d(np.asarray(K0, dtype=float))
+    m, r = B.shape
+    if A.shape != (m, m) or K0.shape != (r, m):
+        raise ValueError(f"shapes do not fit: A {A.shape}, B {B.shape}, K0 {K0.shape} "
+                         f"(want m x m, m x r, r x m)")
+    times = np.asarray(times, dtype=float)
+    if times.ndim != 1 or times.size < 2 or np.any(np.diff(times) <= 0):
+        raise ValueError("times must be an increasing 1-D sequence of at least 2 boundaries")
+    zero = np.zeros(r)
+
+    def rhs(t: float, z: np.ndarray) -> np.ndarray:
+        x = z[:m]
+        u = -K0 @ x + (zero if noise is None else np.asarray(noise(t), dtype=float))
+        return np.concatenate((A @ x + B @ u, np.kron(x, x), np.kron(x, u)))
+
+    x = np.asarray(x0, dtype=float).reshape(m)
+    rows: list[list[np.ndarray]] = [[], [], []]
+    for t0, t1 in itertools.pairwise(times):
+        z0 = np.concatenate((x, np.zeros(m * m + m * r)))
+        sol = solve_ivp(rhs, (t0, t1), z0, method="DOP853", rtol=rtol, atol=atol)
+        if not sol.success:
+            raise RuntimeError(f"integration failed on [{t0}, {t1}]: {sol.message}")
+        z = sol.y[:, -1]
+        rows[0].append(np.kron(z[:m], z[:m]) - np.kron(x, x))
+        rows[1].append(z[m:m + m * m])
+        rows[2].append(z[m + m * m:])
+        x = z[:m]
+    return IntervalData(*(np.array(rows_i) for rows_i in rows))
+
+
+def _check_data(delta_xixi: Any, I_xixi: Any, I_xiu: Any, m: int,
+                r: int) -> tuple[np.ndarray, ...]:
+    arrays = []
+    for what, value, width in (("delta_xixi", delta_xixi, m * m), ("I_xixi", I_xixi, m * m),
+                               ("I_xiu", I_xiu, m * r)):
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] != width:
+            raise ValueError(f"{what} has shape {arr.shape}; with m = {m} states and r = {r} "
+                             f"inputs it must be (l, {width}) (full Kronecker products)")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{what} has non-finite entries")
+        arrays.append(arr)
+    rows = {a.shape[0] for a in arrays}
+    if len(rows) != 1:
+        raise ValueError(f"the data have different numbers of rows (intervals): delta_xixi "
+                         f"{arrays[0].shape[0]}, I_xixi {arrays[1].shape[0]}, I_xiu "
+                         f"{arrays[2].shape[0]}")
+    return tuple(arrays)
+
+
+def _column_scaled(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # Equilibrating the columns makes rank and condition independent of the units of xi.
+    s = np.linalg.norm(M, axis=0)
+    s = np.where(s > 0.0, s, 1.0)
+    return M / s, s
+
+
+def excitation_rank(I_xixi: Any, I_xiu: Any, *, rank_tol: float = RANK_TOLERANCE) -> int:
+    """``rank([I_xixi, I_xiu])`` of eq. (30), with the duplicate columns of ``I_xixi`` merged.
+
+    The rank is that of the column-scaled matrix, counting singular values
+    above ``rank_tol`` times the largest.  The rank condition asks for
+    ``m (m + 1) / 2 + m r``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> excitation_rank(np.ones((5, 4)), np.ones((5, 2)))   # one direction only
+    1
+    """
+    I_xixi = np.atleast_2d(np.asarray(I_xixi, dtype=float))
+    m = round(np.sqrt(I_xixi.shape[1]))
+    if m * m != I_xixi.shape[1]:
+        raise ValueError(f"I_xixi has {I_xixi.shape[1]} columns; it must have m*m")
+    M = np.hstack([I_xixi @ duplication_matrix(m), np.atleast_2d(np.asarray(I_xiu, float))])
+    sv = np.linalg.svd(_column_scaled(M)[0], compute_uv=False)
+    return int(np.sum(sv > rank_tol * sv[0])) if sv.size and sv[0] > 0 else 0
+
+
+def iteration_system(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any,
+                     K: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``Theta_k`` and ``Xi_k`` of eq. (32) for the policy ``K_k = K``.
+
+    The unknowns are ``[half_vec(P_k); vec(K_{k+1})]`` (``vec`` column-major):
+    ``Theta_k @ unknowns = Xi_k`` holds exactly for exact data.
+
+    Returns
+    -------
+    Theta : numpy.ndarray
+        ``(l, m (m + 1) / 2 + r m)``.
+    Xi : numpy.ndarray
+        ``(l,)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> Theta, Xi = iteration_system(np.ones((3, 4)), np.ones((3, 4)), np.ones((3, 2)),
+    ...                              np.eye(2), np.eye(1), np.zeros((1, 2)))
+    >>> Theta.shape, Xi.shape
+    ((3, 5), (3,))
+    """
+    K = np.atleast_2d(np.asarray(K, dtype=float))
+    r, m = K.shape
+    Q, R = as_matrix(Q, m, "Q"), as_matrix(R, r, "R")
+    dxx, Ixx, Ixu = _check_data(delta_xixi, I_xixi, I_xiu, m, r)
+    Im = np.eye(m)
+    Theta = np.hstack([dxx @ duplication_matrix(m),
+                       -2.0 * Ixx @ np.kron(Im, K.T @ R) - 2.0 * Ixu @ np.kron(Im, R)])
+    Qk = Q + K.T @ R @ K
+    Xi = -Ixx @ Qk.reshape(-1, order="F")
+    return Theta, Xi
+
+
+# -- policy iteration ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PolicyIterate:
+    """One step of the iteration: policy ``K_k`` evaluated, value ``P_k``, improved ``K_{k+1}``.
+
+    Attributes
+    ----------
+    k : int
+        Step index, from 0.
+    policy : numpy.ndarray
+        ``K_k``, the gain evaluated at this step (``K0`` at ``k = 0``).
+    P : numpy.ndarray
+        ``P_k``, its value matrix (the cost of ``u = -K_k xi`` is ``xi0^T P_k xi0``).
+    K : numpy.ndarray
+        ``K_{k+1} = R^-1 B^T P_k``, the improved gain found with ``P_k``.
+    change : float
+        ``||P_k - P_{k-1}||`` (Frobenius); ``inf`` at ``k = 0``.
+    condition : float
+        Condition number of the column-scaled ``Theta_k``.
+
+    Unpacking gives ``P, K = iterate``.
+    """
+
+    k: int
+    policy: np.ndarray
+    P: np.ndarray
+    K: np.ndarray
+    change: float
+    condition: float
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        return iter((self.P, self.K))
+
+
+@dataclass(frozen=True)
+class PolicyIterationResult:
+    """What :func:`policy_iteration` found.
+
+    Attributes
+    ----------
+    iterations : list of PolicyIterate
+        Every step, in order.
+    P, K : numpy.ndarray
+        The last ``P_k`` and the gain ``K_{k+1}`` computed with it (the learned policy).
+    reason : str
+        ``"converged"`` (``||P_k - P_{k-1}|| < tol``) or ``"max_iter"``.
+    rank, rank_needed : int
+        ``rank([I_xixi, I_xiu])`` and ``m (m + 1) / 2 + m r`` (eq. 30).
+    condition : float
+        Largest condition number of the column-scaled ``Theta_k`` over the steps.
+    """
+
+    iterations: list[PolicyIterate] = field(repr=False)
+    P: np.ndarray
+    K: np.ndarray
+    reason: str
+    rank: int
+    rank_needed: int
+    condition: float
+
+    @property
+    def n_iter(self) -> int:
+        """Number of steps (least-squares solves) taken."""
+        return len(self.iterations)
+
+
+def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K0: Any, *,
+                     max_iter: int = 30, tol: float = 1e-12,
+                     rank_tol: float = RANK_TOLERANCE,
+                     cond_warn: float = CONDITION_WARNING) -> PolicyIterationResult:
+    """Off-policy policy iteration on measured data (Algorithm 1, eqs. 29-32).
+
+    Parameters
+    ----------
+    delta_xixi, I_xixi, I_xiu
+        Data of ``l`` intervals, full Kronecker layout (module docstring):
+        ``(l, m*m)``, ``(l, m*m)``, ``(l, m*r)``.
+    Q
+        State weight ``m x m``, symmetric positive semidefinite (for the
+        environment, ``Qbar`` of eq. 35).
+    R
+        Input weight ``r x r``, symmetric positive definite.
+    K0
+        Initial gain ``r x m``.  It must stabilize the (unknown) system, which
+        the data cannot check: with a destabilizing ``K0`` the iterates are
+        meaningless.  It need not be the behaviour policy that made the data.
+    max_iter
+        Largest number of steps.
+    tol
+        Stop when ``||P_k - P_{k-1}||_F < tol`` (Algorithm 1, step 3).
+    rank_tol
+        Relative singular-value threshold of the rank condition (:data:`RANK_TOLERANCE`).
+    cond_warn
+        Warn (:class:`IllConditionedDataWarning`, once) when a step's
+        column-scaled ``Theta_k`` has a condition number above this
+        (:data:`CONDITION_WARNING`).
+
+    Returns
+    -------
+    PolicyIterationResult
+
+    Raises
+    ------
+    RankDeficientDataError
+        The rank condition (30) fails; the message gives the rank found, the
+        rank needed and what data would supply the rest.
+    ValueError
+        Bad shapes, ``Q`` not positive semidefinite, ``R`` not positive definite.
+
+    Notes
+    -----
+    Each step solves ``Theta_k [half_vec(P_k); vec(K_{k+1})] = Xi_k`` with
+    :func:`numpy.linalg.lstsq` after scaling ``Theta_k``'s columns to unit
+    norm (the solution is unchanged, its accuracy is better when ``xi``'s
+    entries have different scales).  With exact data the iterates are those of
+    Kleinman's model-based iteration: ``P_0 >= P_1 >= ... >= P*`` and every
+    ``K_k`` stabilizes, with quadratic convergence near ``P*``.
+
+    Examples
+    --------
+    ``x' = -x + u`` with ``Q = R = 1``: the LQR gain is ``sqrt(2) - 1``.
+
+    >>> import numpy as np
+    >>> data = linear_system_data([[-1.0]], [[1.0]], [[0.0]], [1.0], np.linspace(0, 2, 11),
+    ...                           lambda t: [0.1 * np.sin(3.0 * t)])
+    >>> res = policy_iteration(*data, 1.0, 1.0, [[0.0]])
+    >>> res.reason, round(float(res.K[0, 0]), 9), round(2**0.5 - 1, 9)
+    ('converged', 0.414213562, 0.414213562)
+    """
+    # K0 (r x m) fixes the sizes; Q and R may then be scalars or diagonals.
+    K = np.atleast_2d(np.asarray(K0, dtype=float))
+    if K.ndim != 2 or not np.all(np.isfinite(K)):
+        raise ValueError(f"K0 must be a finite r x m matrix, got shape {K.shape}")
+    r, m = K.shape
+    for what, value, size in (("Q", Q, m), ("R", R, r)):
+        if np.ndim(value) == 2 and np.shape(value) != (size, size):
+            raise ValueError(f"K0 has shape {K.shape} (r = {r} inputs, m = {m} states), so "
+                             f"{what} must be {size} x {size}, got shape {np.shape(value)}")
+    Q = check_weight(as_matrix(Q, m, "Q"), "Q", definite=False)
+    R = check_weight(as_matrix(R, r, "R"), "R", definite=True)
+    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
+        raise ValueError(f"max_iter = {max_iter!r} must be a positive integer")
+    if not tol > 0:
+        raise ValueError(f"tol = {tol!r} must be positive")
+    dxx, Ixx, Ixu = _check_data(delta_xixi, I_xixi, I_xiu, m, r)
+
+    n_p = m * (m + 1) // 2
+    needed = n_p + m * r
+    rank = excitation_rank(Ixx, Ixu, rank_tol=rank_tol)
+    if rank < needed:
+        raise RankDeficientDataError(_rank_message(rank, needed, dxx.shape[0], m, r),
+                                     rank, needed)
+
+    iterations: list[PolicyIterate] = []
+    P_prev: np.ndarray | None = None
+    warned = False
+    reason = "max_iter"
+    for k in range(int(max_iter)):
+        Theta, Xi = iteration_system(dxx, Ixx, Ixu, Q, R, K)
+        scaled, s = _column_scaled(Theta)
+        sv = np.linalg.svd(scaled, compute_uv=False)
+        condition = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+        if condition > cond_warn and not warned:
+            warned = True
+            warnings.warn(
+                f"policy iteration step {k}: the least-squares matrix Theta_k has condition "
+                f"number {condition:.3g} (above {cond_warn:.3g}), so P and K may be accurate "
+                f"to only about {condition * np.finfo(float).eps:.1e} (relative); the data "
+                "barely excite some direction: use more intervals, richer exploration noise, "
+                "or episodes whose desired offsets are not (nearly) collinear",
+                IllConditionedDataWarning, stacklevel=2)
+        solution = np.linalg.lstsq(scaled, Xi, rcond=None)[0] / s
+        P = unhalf_vec(solution[:n_p], m)
+        K_next = solution[n_p:].reshape(r, m, order="F")
+        change = float("inf") if P_prev is None else float(np.linalg.norm(P - P_prev))
+        iterations.append(PolicyIterate(k, K, P, K_next, change, condition))
+        K, P_prev = K_next, P
+        if change < tol:
+            reason = "converged"
+            break
+    return PolicyIterationResult(iterations, iterations[-1].P, iterations[-1].K, reason,
+                                 rank, needed, max(it.condition for it in iterations))
+
+
+def _rank_message(rank: int, needed: int, l: int, m: int, r: int) -> str:
+    text = (f"rank([I_xixi, I_xiu]) = {rank}, but the rank condition (eq. 30) needs "
+            f"m(m+1)/2 + m r = {m * (m + 1) // 2} + {m * r} = {needed} (m = {m} states, r = {r} "
+            f"inputs): {needed - rank} direction(s) of the data are not excited. ")
+    if l < needed:
+        text += f"There are only {l} intervals: collect at least {needed}. "
+    text += ("Remedies: more data intervals; richer exploration noise (more frequencies, "
+             "independent on every input)")
+    if m > 2:
+        text += ("; for n > 1 joints whose desired offsets all decay with the same exosystem "
+                 "(proportional q~_d), one episode cannot excite the cross terms: learn each "
+                 "joint on its own (m = 2), or stack several episodes whose offset amplitudes "
+                 "are not collinear (concatenate_data; design notes, section 8)")
+    return text + "."
