@@ -221,31 +221,47 @@ def _chain_text(cycle: list[tuple[int, int]], slot_owner: list[tuple[Leaf, int]]
 
 def _order_groups(leaves: list[Leaf], slot_owner: list[tuple[Leaf, int]],
                   n_out: int) -> list[tuple[Leaf, tuple[int, ...]]]:
-    groups: list[tuple[Leaf, tuple[int, ...]]] = []
-    group_of_slot: dict[int, int] = {}
-    for leaf in leaves:
-        by_set: dict[tuple[int, ...], list[int]] = {}
-        for k, ft in enumerate(leaf.feedthrough):
-            by_set.setdefault(ft, []).append(k)
-        for ports in by_set.values():
-            for k in ports:
-                group_of_slot[leaf.output_slots[k]] = len(groups)
-            groups.append((leaf, tuple(ports)))
-    deps = []
-    for leaf, ports in groups:
-        needed = {leaf.input_slots[j] for j in leaf.feedthrough[ports[0]]}
-        deps.append({group_of_slot[s] for s in needed if s < n_out})
-    order, done = [], set()
-    while len(order) < len(groups):  # stable Kahn: earliest-added ready group first
-        progress = False
-        for g in range(len(groups)):
-            if g not in done and deps[g] <= done:
-                order.append(g)
-                done.add(g)
-                progress = True
-        if not progress:  # pragma: no cover - _find_loop runs first
+    """Evaluation order of output groups.
+
+    Each block is one group (one ``output`` call per evaluation) unless that
+    makes a cycle; then the blocks on the cycle whose outputs differ in
+    feedthrough are split into one group per feedthrough set (which costs
+    them an extra ``output`` call), until the order exists.  The port-level
+    check has already shown that splitting every block would succeed.
+    """
+    split: set[int] = set()
+    while True:
+        groups: list[tuple[Leaf, tuple[int, ...]]] = []
+        for leaf in leaves:
+            if leaf.index in split:
+                by_set: dict[tuple[int, ...], list[int]] = {}
+                for k, ft in enumerate(leaf.feedthrough):
+                    by_set.setdefault(ft, []).append(k)
+                groups += [(leaf, tuple(ports)) for ports in by_set.values()]
+            elif leaf.feedthrough:
+                groups.append((leaf, tuple(range(len(leaf.feedthrough)))))
+        group_of_slot = {leaf.output_slots[k]: g for g, (leaf, ports) in enumerate(groups)
+                         for k in ports}
+        deps = []
+        for leaf, ports in groups:
+            needed = {leaf.input_slots[j] for k in ports for j in leaf.feedthrough[k]}
+            deps.append({group_of_slot[s] for s in needed if s < n_out})
+        order, done = [], set()
+        progress = True
+        while progress:  # stable Kahn: earliest-added ready group first
+            progress = False
+            for g in range(len(groups)):
+                if g not in done and deps[g] - {g} <= done and g not in deps[g]:
+                    order.append(g)
+                    done.add(g)
+                    progress = True
+        if len(order) == len(groups):
+            return [groups[g] for g in order]
+        stuck = {groups[g][0].index for g in range(len(groups)) if g not in done
+                 and len(set(groups[g][0].feedthrough)) > 1} - split
+        if not stuck:  # pragma: no cover - _find_loop runs first
             raise AlgebraicLoopError("algebraic loop", [])
-    return [groups[g] for g in order]
+        split |= stuck
 
 
 def build_diagram(diagram: Diagram) -> BuiltDiagram:

@@ -160,3 +160,22 @@ def test_two_levels_of_nesting_and_describe():
     assert "middle.sub.g" in text and "u <- c.y" in text
     res = simulate(built, 1.0, dt=0.01)
     np.testing.assert_allclose(res["middle.y"][-1], 2.0, atol=1e-12)
+
+
+def test_a_block_is_split_into_feedthrough_groups_only_when_a_loop_needs_it():
+    # not in a loop: one output() call per evaluation
+    d = Diagram("open")
+    d.add(MixedFeedthrough(), Constant(1.0, name="c"), Logger(name="scope"))
+    d.connect("c.y", "mixed.u")
+    d.connect("mixed.direct", "scope.u")
+    built = d.build()
+    assert [(leaf.name, ports) for leaf, ports in built.groups] == [("c", (0,)),
+                                                                     ("mixed", (0, 1))]
+    # in a loop through its state output: split, and state is evaluated first
+    d2 = Diagram("loop")
+    d2.add(MixedFeedthrough(), Gain(-1.0, name="k"), Logger(name="scope"))
+    d2.connect("mixed.state", "k.u")
+    d2.connect("k.y", "mixed.u")
+    d2.connect("mixed.direct", "scope.u")
+    order = [(leaf.name, ports) for leaf, ports in d2.build().groups]
+    assert order == [("mixed", (1,)), ("k", (0,)), ("mixed", (0,))]
