@@ -18,6 +18,7 @@ from .block import (
     Sink,
     Source,
 )
+from .computed_torque import ComputedTorque
 from .constant import Constant
 from .environment import CartesianWall, JointDampingStiffness, JointMassDampingStiffness
 from .errors import (
@@ -35,6 +36,8 @@ from .logger import Logger
 from .observer import MomentumObserver, ObserverGain, observer_gain, observer_transfer
 from .pd_gravity import PDGravity
 from .product import Product
+from .rbf import RBFLayer
+from .rbf_controller import RBFController
 from .robot import Robot
 from .robot_model import ArmModel, ArmParameters, generate_arm_model
 from .sampled import SampledFunction, ZeroOrderHold
@@ -60,6 +63,7 @@ __all__ = [
     "BlockError",
     "BlockEvaluation",
     "CartesianWall",
+    "ComputedTorque",
     "Constant",
     "Continuous",
     "DesiredTrajectory",
@@ -79,6 +83,8 @@ __all__ = [
     "Port",
     "PortMap",
     "Product",
+    "RBFController",
+    "RBFLayer",
     "Robot",
     "SampledFunction",
     "Saturation",
