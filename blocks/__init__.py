@@ -6,6 +6,8 @@ Everything a user composes a diagram from lives here.  See
 
 from importlib.metadata import PackageNotFoundError, version
 
+from .admittance import Admittance, PolicyAdmittance
+from .adp_learner import ADPLearner, PolicyState
 from .block import (
     Block,
     Continuous,
@@ -30,6 +32,7 @@ from .errors import (
     WiringError,
 )
 from .evaluate import BlockEvaluation, evaluate_block
+from .exploration import ExplorationNoise
 from .gain import Gain
 from .integrator import Integrator
 from .logger import Logger
@@ -54,6 +57,8 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
 __all__ = [
+    "ADPLearner",
+    "Admittance",
     "AdmittanceError",
     "AlgebraicLoopError",
     "ArmModel",
@@ -68,6 +73,7 @@ __all__ = [
     "Continuous",
     "DesiredTrajectory",
     "Discrete",
+    "ExplorationNoise",
     "Function",
     "Gain",
     "Hybrid",
@@ -80,6 +86,8 @@ __all__ = [
     "ObserverGain",
     "PDGravity",
     "Parameters",
+    "PolicyAdmittance",
+    "PolicyState",
     "Port",
     "PortMap",
     "Product",

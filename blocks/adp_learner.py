@@ -1,0 +1,427 @@
+"""The ADP outer loop as a block: collect interval data online, learn ``K``, switch (Algorithm 1).
+
+:class:`ADPLearner` is a :class:`~admittance.blocks.block.Hybrid` block.
+Between two interval boundaries its continuous state integrates
+``kron(xi, xi)`` and ``kron(xi, u)``; at each boundary its ``update`` stores
+one row of the data of eq. (29) (``delta_xixi``, ``I_xixi``, ``I_xiu``) and
+resets the integrals.  When ``intervals`` rows are stored it runs the
+policy iteration of eqs. (31)-(32)
+(:func:`admittance.analysis.adp.policy_iteration`) and outputs the learned
+gain on its port ``K``, which drives
+:class:`~admittance.blocks.admittance.PolicyAdmittance`: the admittance
+switches online.  :class:`PolicyState` forms ``xi = [q - q0; q_d - q0]``.
+
+Observer-matched filtering
+--------------------------
+In the robot the learner only sees ``tau_hat``, the momentum observer's
+estimate, and the map from the true load to it is a known filter (per joint
+``H(s) = -L2 / (s^2 + L1 s - L2)`` for the observer gains ``L1``, ``L2``).
+The environment law ``C_E q~' + G_E q~ = tau_ext`` is linear and time
+invariant, so passing ``q~`` and ``q~_d`` through the same ``H`` gives
+signals that satisfy it *together with* ``tau_hat``:
+``C_E (H q~)' + G_E (H q~) = H tau_ext = tau_hat``.  The lag cancels and
+the data are consistent; without it the learned ``K`` is off by about
+``0.9 / w_o`` per joint (design notes, section 8).  The learner does this by
+default whenever it is given the observer's gains; ``match_observer=False``
+keeps the raw path.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .block import Function, Hybrid
+from .errors import BlockError
+
+__all__ = ["ADPLearner", "PolicyState"]
+
+
+def _weight(value: Any, n: int, what: str, block: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise BlockError(f"parameter '{what}' must be a real scalar, vector or matrix, got "
+                         f"{value!r}", block=block) from None
+    if arr.ndim == 0 or arr.shape == (n,):
+        arr = np.diag(np.broadcast_to(arr, (n,))).astype(float)
+    if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
+        raise BlockError(f"parameter '{what}' must be a finite scalar, ({n},) or ({n}, {n}), "
+                         f"got {np.array2string(np.asarray(arr))}", block=block)
+    return arr
+
+
+def _observer_filter(gains: Any, n: int, block: str) -> tuple[np.ndarray, ...]:
+    """``(L1, L2, A_tau)`` as ``n x n`` matrices from a tuple, a gain or an observer block."""
+    if all(hasattr(gains, k) for k in ("L1", "L2", "A_tau")):  # an ObserverGain
+        gains = (gains.L1, gains.L2, gains.A_tau)
+    params = getattr(gains, "params", None)
+    if params is not None:  # an observer block: read its gains
+        try:
+            gains = (params["L1"], params["L2"], params.get("A_tau", 0.0))
+        except KeyError:
+            raise BlockError(f"parameter 'observer': the block '{gains.name}' has no "
+                             "parameters 'L1' and 'L2'; pass the gains (L1, L2[, A_tau])",
+                             block=block) from None
+    if not isinstance(gains, (tuple, list)) or len(gains) not in (2, 3):
+        raise BlockError(f"parameter 'observer' must be (L1, L2), (L1, L2, A_tau), an "
+                         f"ObserverGain or a MomentumObserver, got {type(gains).__name__}",
+                         block=block)
+    L1, L2 = (_weight(g, n, w, block) for g, w in zip(gains[:2], ("L1", "L2")))
+    A_tau = _weight(gains[2] if len(gains) == 3 else 0.0, n, "A_tau", block)
+    return L1, L2, A_tau
+
+
+class PolicyState(Function):
+    """``xi = [q - q0; q_d - q0]``, the state of the ADP problem (eq. 33, shifted).
+
+    Parameters
+    ----------
+    q0 : float or array_like
+        The environment's rest position [rad], scalar or ``(n,)``.
+    n : int, optional
+        Number of joints (default: the size of ``q0``, or 1 for a scalar).
+    name : str, optional
+        Block name.
+
+    Notes
+    -----
+    Inputs ``q`` and ``q_d`` [rad], shape ``(n,)``; output ``xi``, shape ``(2 n,)``.
+
+    Examples
+    --------
+    >>> from admittance.blocks import evaluate_block
+    >>> from admittance.blocks.adp_learner import PolicyState
+    >>> evaluate_block(PolicyState(0.3), inputs={"q": [0.4], "q_d": [0.5]})["xi"].round(12)
+    array([0.1, 0.2])
+    """
+
+    def __init__(self, q0: Any, *, n: int | None = None, name: str | None = None):
+        super().__init__(name)
+        q0 = np.atleast_1d(np.asarray(q0, dtype=float))
+        n = q0.size if n is None else int(n)
+        if q0.ndim != 1 or q0.size not in (1, n) or not np.all(np.isfinite(q0)) or n < 1:
+            raise BlockError(f"parameter 'q0' must be a finite scalar or ({n},) vector, got "
+                             f"{q0}", block=self.name)
+        self.add_input("q", n, unit="rad", description="joint angles")
+        self.add_input("q_d", n, unit="rad", description="desired joint angles")
+        self.add_output("xi", 2 * n, unit="rad", description="[q - q0; q_d - q0]")
+        self.add_parameter("q0", np.broadcast_to(q0, (n,)).copy())
+
+    def output(self, t, u, p, xp):
+        q, q_d = u
+        return xp.concatenate((q - p.q0, q_d - p.q0))
+
+
+class ADPLearner(Hybrid):
+    """Collect ADP data on a running loop and learn the optimal admittance gain online.
+
+    Parameters
+    ----------
+    K0 : array_like
+        The initial gain, shape ``(n, 2 n)``: the ``K0`` of the behaviour
+        policy ``u = -K0 xi + phi`` and the start of the policy iteration (it
+        must stabilize the environment).  Output on ``K`` until learning.
+    Q, R : float or array_like
+        The cost of eq. (9): tracking weight ``Q`` (``n x n``, the state
+        weight is ``[[Q, -Q], [-Q, Q]]``) and torque weight ``R``.
+    interval : float
+        Length of one data interval [s] (the paper: 0.05).
+    intervals : int
+        ``l``, the number of rows to collect before learning (over all
+        episodes, see :meth:`next_episode`).
+    start : float, optional
+        Time of the first interval boundary [s] (default 0).  With an
+        observer in the loop, start after its transient (a few ``1/w_o``).
+    decoupled : bool, optional
+        Learn each joint separately (``m = 2``, ``r = 1`` per joint; default
+        ``True``, right for a joint-space environment with diagonal
+        ``C_E``, ``G_E``).  ``False`` learns the coupled problem
+        (``m = 2 n``, ``r = n``), which needs excitation in every direction of
+        ``xi``: several episodes with non-collinear desired offsets.
+    observer : tuple or block, optional
+        The momentum observer's gains ``(L1, L2)`` or ``(L1, L2, A_tau)``
+        (scalars or ``n x n``), or the observer block itself.  ``None`` (the
+        default) when ``u`` is the true torque, e.g. the environment alone.
+    match_observer : bool, optional
+        Filter ``xi`` through the observer's true-to-estimate transfer
+        before forming the data (default ``True``; without an ``observer``
+        there is nothing to match and the data are raw).
+    max_iter, tol : optional
+        Passed to :func:`~admittance.analysis.adp.policy_iteration`.
+    name : str, optional
+        Block name.
+
+    Notes
+    -----
+    Inputs ``xi`` (shape ``(2 n,)``, from :class:`PolicyState`) and ``u``
+    (``(n,)``, the applied environment input ``u = -tau_hat``).  Outputs
+    (all held between boundaries, ``feedthrough=()`` except ``xi_data``
+    on the raw path):
+
+    ``K`` ``(n, 2 n)``
+        ``K0`` until the data are complete, then the learned gain.
+    ``learned`` ``()``
+        0 before, 1 after learning.
+    ``xi_data`` ``(2 n,)``
+        the ``xi`` the data are formed from (filtered, or the input).
+
+    The continuous state is the matched filter's (``4 n`` entries, when
+    filtering) followed by the integrals over the current interval; the
+    discrete state holds the rows, ``xi`` at the last boundary, the row
+    count and the learned ``K`` (see :meth:`unpack`).  The observer's gains
+    are copied at construction (parameters ``L1``, ``L2``, ``A_tau`` of the
+    learner, for ``xi = [q~; q~_d]``): overriding the observer's gains in a
+    simulation needs the same override here.  The learning step
+    is an iterative least-squares solve at one event, so this block runs
+    with numpy only.
+
+    Raises
+    ------
+    BlockError
+        At construction: bad shapes, a coupled ``Q`` or ``R`` with
+        ``decoupled=True``, an observer without gains.  During
+        the simulation (as a :class:`SimulationError`): data whose rank is too
+        low, with the advice what to change.
+
+    Examples
+    --------
+    >>> from admittance.blocks.adp_learner import ADPLearner
+    >>> learner = ADPLearner([[-1.0, 0.1]], Q=1.0, R=1.0, interval=0.05, intervals=40)
+    >>> learner.outputs["K"].shape, learner.state_shape, learner.discrete_shape
+    ((1, 2), (6,), (410,))
+    """
+
+    def __init__(self, K0: Any, Q: Any, R: Any, interval: float, intervals: int, *,
+                 start: float = 0.0, decoupled: bool = True, observer: Any = None,
+                 match_observer: bool = True, max_iter: int = 30, tol: float = 1e-12,
+                 name: str | None = None):
+        super().__init__(name)
+        block = self.name
+        K0 = np.array(K0, dtype=float)
+        if K0.ndim != 2 or K0.shape[1] != 2 * K0.shape[0] or not np.all(np.isfinite(K0)):
+            raise BlockError(f"parameter 'K0' must be a finite (n, 2n) gain, got shape "
+                             f"{K0.shape}", block=block)
+        n = K0.shape[0]
+        Qn, Rn = _weight(Q, n, "Q", block), _weight(R, n, "R", block)
+        if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) \
+                or intervals < 1:
+            raise BlockError(f"parameter 'intervals' must be a positive integer, got "
+                             f"{intervals!r}", block=block)
+        if decoupled:
+            for what, M in (("Q", Qn), ("R", Rn)):
+                if np.any(M - np.diag(np.diag(M))):
+                    raise BlockError(f"parameter '{what}' couples the joints ({M.tolist()}): "
+                                     "learn the coupled problem with decoupled=False",
+                                     block=block)
+            groups = [([j, n + j], [j]) for j in range(n)]
+        else:
+            groups = [(list(range(2 * n)), list(range(n)))]
+        self._n, self._groups = n, [(np.array(a), np.array(b)) for a, b in groups]
+        self._xi_index = np.array([a for a, _ in groups])
+        self._u_index = np.array([b for _, b in groups])
+        mg, rg, G, m = len(groups[0][0]), len(groups[0][1]), len(groups), 2 * n
+        self._sizes = (G, int(intervals), mg, rg)
+        if match_observer and observer is not None:
+            L1, L2, A_tau = _observer_filter(observer, n, block)
+            eye = np.eye(2)  # the same filter on q~ and on q~_d
+            self._filtered = True
+            self.add_parameter("L1", np.kron(eye, L1))
+            self.add_parameter("L2", np.kron(eye, L2))
+            self.add_parameter("A_tau", np.kron(eye, A_tau))
+        else:
+            self._filtered = False
+        nf = 2 * m if self._filtered else 0
+        self._x_slices = (slice(0, nf), slice(nf, nf + G * mg * mg),
+                          slice(nf + G * mg * mg, nf + G * mg * (mg + rg)))
+        # discrete state: rows, xi at the last boundary, counters, K, results
+        sizes = {"delta": G * intervals * mg * mg, "I_xixi": G * intervals * mg * mg,
+                 "I_xiu": G * intervals * mg * rg, "xi_last": m, "count": 1, "started": 1,
+                 "episodes": 1,
+                 "K": n * m, "learned": 1, "rank": 1, "iterations": 1}
+        self._layout, offset = {}, 0
+        for key, size in sizes.items():
+            self._layout[key] = slice(offset, offset + size)
+            offset += size
+        xd0 = np.zeros(offset)
+        xd0[self._layout["K"]] = K0.reshape(-1)
+        xd0[self._layout["rank"]] = -1.0
+
+        self.add_input("xi", m, unit="rad", description="[q - q0; q_d - q0]")
+        self.add_input("u", n, unit="N m", description="applied environment input -tau_hat")
+        self.add_output("K", (n, m), description="policy gain: K0, then the learned one",
+                        feedthrough=())
+        self.add_output("learned", (), description="1 once the gain is learned",
+                        feedthrough=())
+        self.add_output("xi_data", m, unit="rad", description="xi the data are formed from",
+                        feedthrough=() if self._filtered else ("xi",))
+        self.declare_state(nf + G * mg * (mg + rg), 0.0)
+        self.declare_discrete_state(offset, xd0)
+        self.declare_sampling(period=float(interval), offset=float(start))
+        self.add_parameter("K0", K0)
+        self.add_parameter("Q", Qn)
+        self.add_parameter("R", Rn)
+        self.add_parameter("max_iter", int(max_iter))
+        self.add_parameter("tol", float(tol))
+
+    # -- the data ---------------------------------------------------------------------
+    def unpack(self, xd: Any) -> dict[str, np.ndarray]:
+        """The discrete state as named arrays.
+
+        ``delta``, ``I_xixi`` of shape ``(groups, intervals, m_g^2)`` and
+        ``I_xiu`` ``(groups, intervals, m_g r_g)`` (``m_g = 2``, ``r_g = 1``
+        per joint when decoupled, ``m_g = 2 n``, ``r_g = n`` otherwise);
+        ``xi_last``, ``K`` ``(n, 2 n)`` and the scalars ``count`` (rows
+        stored), ``started`` (1 once this episode's first boundary passed),
+        ``episodes`` (begun so far), ``learned``, ``rank`` (the smallest over
+        the groups, -1 before learning) and ``iterations`` (the most over the
+        groups).
+        """
+        xd = np.asarray(xd, dtype=float)
+        G, l, mg, rg = self._sizes
+        out = {key: xd[..., s] for key, s in self._layout.items()}
+        out["delta"] = out["delta"].reshape(G, l, mg * mg)
+        out["I_xixi"] = out["I_xixi"].reshape(G, l, mg * mg)
+        out["I_xiu"] = out["I_xiu"].reshape(G, l, mg * rg)
+        out["K"] = out["K"].reshape(self._n, 2 * self._n)
+        for key in ("count", "started", "episodes", "learned", "rank", "iterations"):
+            out[key] = out[key][0]
+        return out
+
+    def data(self, xd: Any) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """``(delta_xixi, I_xixi, I_xiu)`` per group, the rows stored so far (eq. 29)."""
+        d = self.unpack(xd)
+        k = int(min(d["count"], self._sizes[1]))
+        return [(d["delta"][g, :k], d["I_xixi"][g, :k], d["I_xiu"][g, :k])
+                for g in range(self._sizes[0])]
+
+    def next_episode(self, xd: Any) -> np.ndarray:
+        """The discrete state to start another episode from: rows kept, boundary forgotten.
+
+        Pass it as ``simulate(..., initial_discrete={learner.name: ...})``: the
+        first boundary of the new run then only records ``xi``, so no row
+        spans the two runs.
+        """
+        xd = np.array(xd, dtype=float)
+        xd[self._layout["started"]] = 0.0
+        return xd
+
+    @property
+    def groups(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per learning problem, the indices into ``xi`` and into ``u``."""
+        return list(self._groups)
+
+    def group_weights(self, g: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Qbar, R, K0)`` of learning problem ``g``."""
+        xi_idx, u_idx = self._groups[g]
+        n = self._n
+        Qn, Rn, K0 = self.params["Q"], self.params["R"], self.params["K0"]
+        tracking = xi_idx[xi_idx < n]
+        Qg = Qn[np.ix_(tracking, tracking)]
+        return (np.block([[Qg, -Qg], [-Qg, Qg]]), Rn[np.ix_(u_idx, u_idx)],
+                K0[np.ix_(u_idx, xi_idx)])
+
+    # -- block methods ------------------------------------------------------------------
+    def _kron(self, xi: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per group ``kron(xi_g, xi_g)`` and ``kron(xi_g, u_g)``, concatenated."""
+        xg, ug = xi[self._xi_index], u[self._u_index]  # (groups, m_g), (groups, r_g)
+        return ((xg[:, :, None] * xg[:, None, :]).reshape(-1),
+                (xg[:, :, None] * ug[:, None, :]).reshape(-1))
+
+    def _xi(self, x: np.ndarray, xi_in: np.ndarray) -> np.ndarray:
+        if self._filtered:
+            m = 2 * self._n
+            return x[m: 2 * m]
+        return xi_in
+
+    def output(self, t, x, xd, u, p, xp):
+        self._numpy_only(xp)
+        lay = self._layout
+        K = xd[lay["K"]].reshape(self._n, 2 * self._n)
+        return K, xd[lay["learned"]][0], self._xi(x, u[0])
+
+    def derivative(self, t, x, xd, u, p, xp):
+        self._numpy_only(xp)
+        xi_in, u_in = u
+        xi = self._xi(x, xi_in)
+        dxx, dxu = self._kron(xi, u_in)
+        if not self._filtered:
+            return np.concatenate((dxx, dxu))
+        m = 2 * self._n
+        e, y = x[:m], x[m: 2 * m]
+        # the observer's error dynamics, driven by xi instead of tau_ext
+        de = -p.L1 @ e + y - xi_in
+        dy = p.A_tau @ y + p.L2 @ e
+        return np.concatenate((de, dy, dxx, dxu))
+
+    def update(self, t, x, xd, u, p, xp):
+        self._numpy_only(xp)
+        lay, (G, l, mg, rg) = self._layout, self._sizes
+        xi = self._xi(x, u[0])
+        kxx_now, _ = self._kron(xi, u[1])
+        kxx_last, _ = self._kron(xd[lay["xi_last"]], u[1])
+        count, started = xd[lay["count"]][0], xd[lay["started"]][0]
+        store = started > 0 and count < l
+        new = xd.copy()  # a fresh array: the state passed in is not written
+        if store:
+            k = int(count)
+            _, s_xx, s_xu = self._x_slices
+            for key, row, width in (("delta", kxx_now - kxx_last, mg * mg),
+                                    ("I_xixi", x[s_xx], mg * mg), ("I_xiu", x[s_xu], mg * rg)):
+                rows = new[lay[key]].reshape(G, l, width)
+                rows[:, k, :] = row.reshape(G, width)
+                new[lay[key]] = rows.reshape(-1)
+            new[lay["count"]] = count + 1
+        new[lay["xi_last"]] = xi
+        new[lay["started"]] = 1.0
+        new[lay["episodes"]] = xd[lay["episodes"]] + (1.0 - started)
+        if store and count + 1 == l and xd[lay["learned"]][0] == 0:
+            new = self._learn(new, p)
+        x_new = x.copy()
+        x_new[self._x_slices[0].stop:] = 0.0  # reset the integrals, keep the filter
+        return x_new, new
+
+    def _learn(self, xd: np.ndarray, p: Any) -> np.ndarray:
+        from admittance.analysis.adp import RankDeficientDataError, policy_iteration
+
+        lay, n = self._layout, self._n
+        K = xd[lay["K"]].reshape(n, 2 * n).copy()
+        ranks, iterations = [], []
+        for g, (delta, Ixx, Ixu) in enumerate(self.data(xd)):
+            Qbar, Rg, K0g = self.group_weights(g)
+            try:
+                res = policy_iteration(delta, Ixx, Ixu, Qbar, Rg, K0g, max_iter=p.max_iter,
+                                       tol=p.tol)
+            except RankDeficientDataError as exc:
+                advice = self._rank_advice(g, exc, xd[lay["episodes"]][0])
+                raise BlockError(advice, block=self.name) from exc
+            xi_idx, u_idx = self._groups[g]
+            K[np.ix_(u_idx, xi_idx)] = res.K
+            ranks.append(res.rank)
+            iterations.append(res.n_iter)
+        xd[lay["K"]] = K.reshape(-1)
+        xd[lay["learned"]] = 1.0
+        xd[lay["rank"]] = min(ranks)
+        xd[lay["iterations"]] = max(iterations)
+        return xd
+
+    def _rank_advice(self, g: int, exc: Exception, episodes: int) -> str:
+        G, l = self._sizes[:2]
+        what = (f"joint {g + 1}" if G > 1 else
+                f"the coupled {self._n}-joint problem" if self._n > 1 else "the joint")
+        text = f"cannot learn from {l} intervals of {what}: {exc} "
+        if G == 1 and self._n > 1:
+            need = self._n * (self._n + 1) // 2
+            text += (f"In this learner: the data come from {episodes:g} episode(s); within one "
+                     f"episode q~_d keeps its direction, so a coupled learner needs at least "
+                     f"{need} episodes with different desired offsets (ADPLearner."
+                     f"next_episode), or learn each joint separately (decoupled=True) when the "
+                     f"environment is decoupled.")
+        return text
+
+    def _numpy_only(self, xp: Any) -> None:
+        if xp is not np:
+            raise BlockError("the ADP learner stores rows and runs a least-squares policy "
+                             "iteration at its events: it runs with numpy only",
+                             block=self.name)
