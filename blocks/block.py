@@ -59,7 +59,14 @@ tracing for a compiled diagram):
   parameters or shapes, fixed when the diagram is built, is fine);
 * declare ``feedthrough=()`` on outputs that do not depend on the current
   inputs (a state, a held sample): it is what lets feedback loops through
-  the block without an algebraic loop.
+  the block without an algebraic loop;
+* an output must really not depend on inputs it does not declare: when a
+  loop runs through a block's non-feedthrough output, the scheduler calls
+  ``output`` once early for that output, with the other inputs still
+  holding their previous values (zeros at the very first evaluation), and
+  keeps only that output.  So ``output`` must not fail on such values (a
+  ``solve`` with an input matrix guards against a zero one, or the block
+  is split into two blocks).
 
 Examples
 --------
