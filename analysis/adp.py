@@ -608,8 +608,9 @@ def _rank_message(rank: int, needed: int, l: int, m: int, r: int) -> str:
     if m > 2:
         text += ("; for n > 1 joints whose desired offsets all decay with the same exosystem "
                  "(proportional q~_d), one episode cannot excite the cross terms: learn each "
-                 "joint on its own (m = 2), or stack several episodes, at least n(n+1)/2 (3 for two "
-                 "joints) whose offset amplitudes are not collinear: within one episode q~_d "
+                 "joint on its own (m = 2), or stack several episodes, at least n(n+1)/2 "
+                 "(3 for two joints), whose offset amplitudes are not collinear: within one "
+                 "episode q~_d "
                  "keeps its direction, so each episode adds one direction of q~_d q~_d^T "
                  "(concatenate_data; design notes, section 8)")
     return text + "."
