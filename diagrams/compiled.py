@@ -88,6 +88,10 @@ class CompiledDiagram:
     jit
         Compile the functions to C with the system compiler (CasADi's JIT);
         pays off for long runs, costs seconds of compile time.
+    graph
+        ``"SX"`` (scalar expression graph, the default: fastest for small
+        blocks) or ``"MX"`` (matrix graph: keeps CasADi functions such as the
+        arm model as calls, smaller for large models).
     symbolic
         Numeric parameters (``"block.param"``) kept as symbols instead of
         constants: they become the last input ``p`` of ``rhs``, ``outputs``
@@ -96,7 +100,10 @@ class CompiledDiagram:
     """
 
     def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False,
-                 symbolic: tuple[str, ...] = ()):
+                 symbolic: tuple[str, ...] = (), graph: str = "SX"):
+        if graph not in ("SX", "MX"):
+            raise ValueError(f"graph must be 'SX' or 'MX', got {graph!r}")
+        self.S = ca.SX if graph == "SX" else ca.MX
         # numpy parameters meeting CasADi symbols make casadi note, once, that
         # it keeps its legacy numpy behaviour; that behaviour is what tracing uses
         with warnings.catch_warnings():
@@ -118,15 +125,15 @@ class CompiledDiagram:
             if not isinstance(value, np.ndarray):
                 raise UntraceableBlockError(block, f"parameter '{name}' is not a numeric array "
                                             "and cannot be a batch parameter")
-            sym = ca.SX.sym(key.replace(".", "_"), value.size)
+            sym = self.S.sym(key.replace(".", "_"), value.size)
             syms.append(sym)
             values = leaf_params[leaf.index].as_dict()
             values[name] = _view(sym, value.shape)
             leaf_params[leaf.index] = type(leaf_params[leaf.index])(values)
-        self.p = ca.vertcat(*syms) if syms else ca.SX.zeros(0, 1)
-        self.t = ca.SX.sym("t")
-        self.x = ca.SX.sym("x", eng.nx)
-        self.xd = [ca.SX.sym(f"xd{k}", int(np.prod(leaf.block.discrete_shape)))
+        self.p = ca.vertcat(*syms) if syms else self.S.zeros(0, 1)
+        self.t = self.S.sym("t")
+        self.x = self.S.sym("x", eng.nx)
+        self.xd = [self.S.sym(f"xd{k}", int(np.prod(leaf.block.discrete_shape)))
                    for k, leaf in enumerate(eng.discrete_leaves)]
         # zeros until computed, like the numeric engine: a split output group may
         # be handed inputs that this pass has not evaluated yet
@@ -177,7 +184,7 @@ class CompiledDiagram:
                 raise UntraceableBlockError(leaf.name, f"derivative() raised "
                                             f"{type(exc).__name__}: {exc}") from exc
             derivs.append(_flat(d, b.state_shape, "derivative", leaf.name))
-        dx = ca.vertcat(*derivs) if derivs else ca.SX.zeros(0, 1)
+        dx = ca.vertcat(*derivs) if derivs else self.S.zeros(0, 1)
         y = ca.vertcat(*signals[: built.n_outputs])
         args = [self.t, self.x, *self.xd, self.p]
         opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} \
@@ -190,7 +197,7 @@ class CompiledDiagram:
         self._integrators: dict[tuple, ca.Function] = {}
         self._output_maps: dict[int, ca.Function] = {}
         # one RK4 step from (t_k, x_k); logs the outputs at the step's start
-        h = ca.SX.sym("h")
+        h = self.S.sym("h")
         f = self.rhs
         xd = self.xd
         pp = self.p
@@ -252,8 +259,8 @@ class CompiledDiagram:
         """
         key = (tau, rtol, atol)
         if key not in self._integrators:
-            ta, length, s = ca.SX.sym("ta"), ca.SX.sym("length"), ca.SX.sym("tau")
-            xd = ca.vertcat(*self.xd) if self.xd else ca.SX.zeros(0, 1)
+            ta, length, s = self.S.sym("ta"), self.S.sym("length"), self.S.sym("tau")
+            xd = ca.vertcat(*self.xd) if self.xd else self.S.zeros(0, 1)
             ode = length * self.rhs(ta + s * length, self.x, *self.xd, self.p_value)
             dae = {"x": self.x, "p": ca.vertcat(ta, length, xd), "t": s, "ode": ode}
             self._integrators[key] = ca.integrator(

@@ -1,0 +1,84 @@
+"""How the engine scales: RBF centres (16 to 1024) and arm links (2, 3, 6).
+
+Run ``python tests/benchmarks/scaling.py [--t-final T]``.  Each row times the
+same diagram with the numeric backend and the compiled backend (RK4 at
+1 ms, after one untimed run of the same length that traces the diagram and
+builds its segment functions), and prints the wall
+time per simulated second and the ratio.  The RBF rows use the tracking
+diagram (paper trajectory, adaptive controller) with a square grid of
+``q`` centres; the link rows use an n-link arm under PD + gravity
+compensation holding a pose.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from admittance.analysis.tracking import tracking_diagram
+from admittance.blocks import ArmModel, ArmParameters, Constant, PDGravity, RBFLayer, Robot
+from admittance.diagrams import Diagram, simulate
+
+
+def rbf_diagram(per_joint: int) -> Diagram:
+    q_layer = RBFLayer.grid([0.3, -2.6], [2.6, 0.3], per_joint, width_factor=1.5)
+    qd_layer = RBFLayer.grid([-6.0, -6.0], [6.0, 6.0], 5, width_factor=1.5)
+    return tracking_diagram("adaptive", "paper", q_layer=q_layer, qd_layer=qd_layer)
+
+
+def arm_diagram(n: int) -> Diagram:
+    params = ArmParameters([2.0] * n, [0.2] * n, [0.1] * n, [0.027] * n)
+    model = ArmModel(params)
+    d = Diagram(f"arm{n}")
+    goal = d.add(Constant(np.full(n, 0.2), name="goal"))
+    still = d.add(Constant(np.zeros(n), name="still"))
+    ctrl = d.add(PDGravity(model, kp=100.0, kd=20.0, name="controller"))
+    robot = d.add(Robot(model, q0=np.zeros(n), name="robot"))
+    d.connect(goal.outputs.y, ctrl.inputs.q_d)
+    d.connect(still.outputs.y, ctrl.inputs.qd_d)
+    d.connect(robot.outputs.q, ctrl.inputs.q)
+    d.connect(robot.outputs.qd, ctrl.inputs.qd)
+    d.connect(ctrl.outputs.tau, robot.inputs.tau)
+    d.fix_input(robot.inputs.tau_ext, np.zeros(n))
+    return d
+
+
+def timed(built, t_final, backend):
+    simulate(built, t_final, backend=backend, log_every=10)  # warm-up: trace, build segments
+    t0 = time.perf_counter()
+    res = simulate(built, t_final, backend=backend, log_every=10)
+    return time.perf_counter() - t0, res
+
+
+def row(label, diagram, t_final):
+    built = diagram.build()
+    num, a = timed(built, t_final, "numeric")
+    comp, b = timed(built, t_final, "compiled")
+    diff = max(float(np.max(np.abs(a[k] - b[k]))) for k in ("robot.q", "robot.qd"))
+    print(f"  {label:28s} numeric {num / t_final * 1e3:8.1f} ms/s   compiled "
+          f"{comp / t_final * 1e3:7.1f} ms/s   ratio {num / comp:6.1f}   "
+          f"backend {b.meta['backend']:8s}  |dq| {diff:.0e}")
+
+
+def main(argv=None):
+    warnings.filterwarnings("ignore", category=FutureWarning, module="casadi")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--t-final", type=float, default=1.0)
+    args = ap.parse_args(argv)
+    print(f"wall time per simulated second, RK4 1 ms, {args.t_final:g} s runs")
+    print(" RBF centres over q (x 25 over qd):")
+    for per_joint in (4, 8, 16, 32):
+        row(f"{per_joint}x{per_joint} = {per_joint**2} centres", rbf_diagram(per_joint),
+            args.t_final)
+    print(" arm links (PD + gravity):")
+    for n in (2, 3, 6):
+        row(f"{n} links", arm_diagram(n), args.t_final)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
