@@ -50,6 +50,8 @@ import control as ct
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
+from admittance.blocks.validation import square_matrix
+
 __all__ = [
     "LQRSolution",
     "NoStabilizingSolutionError",
@@ -75,20 +77,9 @@ class NotStabilizingError(ValueError):
 
 
 def as_matrix(value: Any, n: int, what: str) -> np.ndarray:
-    """``value`` as a finite ``n x n`` float matrix: a scalar means ``value * I``, a vector
-    of ``n`` a diagonal matrix; raises :class:`ValueError` naming ``what`` otherwise."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} = {value!r} must be a real scalar, vector or matrix") from None
-    if arr.ndim == 0 or arr.shape == (n,):
-        arr = np.diag(np.broadcast_to(arr, (n,))).astype(float)
-    elif arr.shape != (n, n):
-        raise ValueError(f"{what} has shape {arr.shape}; allowed: a scalar (a multiple of I), "
-                         f"a vector of {n} (a diagonal) or an {n} x {n} matrix")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} has non-finite entries: {arr.tolist()}")
-    return arr
+    """``value`` as a finite ``n x n`` float matrix (a scalar means ``value * I``, a vector
+    of ``n`` a diagonal matrix); raises :class:`ValueError` naming ``what`` otherwise."""
+    return square_matrix(value, n, what)
 
 
 def _symmetric(arr: np.ndarray, what: str) -> np.ndarray:

@@ -34,22 +34,16 @@ import numpy as np
 
 from .block import Function, Hybrid
 from .errors import BlockError
+from .validation import square_matrix
 
 __all__ = ["ADPLearner", "PolicyState"]
 
 
 def _weight(value: Any, n: int, what: str, block: str) -> np.ndarray:
     try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise BlockError(f"parameter '{what}' must be a real scalar, vector or matrix, got "
-                         f"{value!r}", block=block) from None
-    if arr.ndim == 0 or arr.shape == (n,):
-        arr = np.diag(np.broadcast_to(arr, (n,))).astype(float)
-    if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
-        raise BlockError(f"parameter '{what}' must be a finite scalar, ({n},) or ({n}, {n}), "
-                         f"got {np.array2string(np.asarray(arr))}", block=block)
-    return arr
+        return square_matrix(value, n, f"parameter '{what}'")
+    except ValueError as exc:
+        raise BlockError(str(exc), block=block) from None
 
 
 def _observer_filter(gains: Any, n: int, block: str) -> tuple[np.ndarray, ...]:

@@ -53,6 +53,7 @@ from .block import Continuous
 from .errors import BlockError
 from .robot import check_model, joint_vector
 from .robot_model import ArmModel
+from .validation import square_matrix
 
 __all__ = [
     "DEFAULT_BANDWIDTH",
@@ -77,18 +78,7 @@ def _joint_count(n: Any) -> int:
 
 def _matrix(value: Any, n: int, what: str) -> np.ndarray:
     """A scalar (times I), a vector of n (a diagonal) or an n x n matrix, finite."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} = {value!r} must be a real scalar, vector or matrix") from None
-    if arr.ndim == 0 or arr.shape == (n,):
-        arr = np.diag(np.broadcast_to(arr, (n,))).astype(float)
-    elif arr.shape != (n, n):
-        raise ValueError(f"{what} has shape {arr.shape}; allowed: a scalar, a vector of {n} "
-                         f"(a diagonal) or an {n} x {n} matrix")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} has non-finite entries: {arr.tolist()}")
-    return arr
+    return square_matrix(value, n, what)
 
 
 def _positive_definite(value: Any, n: int, what: str) -> np.ndarray:

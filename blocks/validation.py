@@ -1,0 +1,36 @@
+"""Parameter checks shared by blocks and analysis functions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["square_matrix"]
+
+
+def square_matrix(value: Any, n: int, what: str) -> np.ndarray:
+    """``value`` as a finite ``n x n`` float matrix.
+
+    A scalar means ``value * I`` and a vector of ``n`` a diagonal matrix;
+    anything else raises :class:`ValueError` naming ``what``, the shape and
+    what is allowed.
+
+    Examples
+    --------
+    >>> square_matrix(2.0, 2, "R")
+    array([[2., 0.],
+           [0., 2.]])
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} = {value!r} must be a real scalar, vector or matrix") from None
+    if arr.ndim == 0 or arr.shape == (n,):
+        arr = np.diag(np.broadcast_to(arr, (n,))).astype(float)
+    elif arr.shape != (n, n):
+        raise ValueError(f"{what} has shape {arr.shape}; allowed: a scalar (a multiple of I), "
+                         f"a vector of {n} (a diagonal) or an {n} x {n} matrix")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} has non-finite entries: {arr.tolist()}")
+    return arr
