@@ -111,6 +111,12 @@ def _choice(*allowed: str) -> Callable[[str, Any], Any]:
     return check
 
 
+def _boolean(key: str, value: Any) -> Any:
+    if not isinstance(value, bool):
+        raise ScenarioError(key, f"must be true or false, got {value!r}")
+    return value
+
+
 def _decay(key: str, value: Any) -> Any:
     value = _number()(key, value)
     if value <= 0:
@@ -148,13 +154,78 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "gravity": Key(9.81, _number(0.0), "gravity in the plane of motion [m/s^2]"),
         "q0": Key([2.6, -2.6], _list(), "initial joint angles of the tracking study [rad]"),
     },
+    "observer": {
+        "bandwidth": Key(200.0, _number(0.0, strict_lo=True),
+                         "natural frequency w_o of the momentum observer's error dynamics "
+                         "[rad/s], > 0 (lqe gain L1 = sqrt(2) w_o, L2 = -w_o^2; keep "
+                         "w_o * solver.dt well below 1)"),
+    },
+    "admittance": {
+        "bandwidth": Key(10.0, _number(0.0, strict_lo=True),
+                         "natural frequency of the filter that realizes the policy "
+                         "u = -K xi as a reference q_r [rad/s], > 0.  10, not the 30 of "
+                         "the computed-torque studies: the RBF M-network adapts at a rate "
+                         "that grows with qdd_r^2, and at 30 rad/s the start-up and the "
+                         "switch to the learned gain (|qdd_r| ~ 160 rad/s^2) make it "
+                         "outrun RK4 at 1 ms"),
+    },
+    "inner_loop": {
+        "controller": Key("rbf", _choice("rbf", "computed_torque"),
+                          "inner-loop controller: the adaptive RBF networks (eq. 48) or "
+                          "computed torque with the true model"),
+        "K": Key(10.0, _number(0.5, strict_lo=True),
+                 "sliding-variable gain k_i of eq. 48, > 1/2 (Theorem 1)"),
+        "Lambda": Key(2.0, _number(0.0, strict_lo=True), "Lambda of eq. 46 [1/s], > 0"),
+        "gamma_M": Key(10.0, _number(0.0), "adaptation gain of the M network, >= 0"),
+        "gamma_C": Key(10.0, _number(0.0), "adaptation gain of the C network, >= 0"),
+        "gamma_G": Key(200.0, _number(0.0), "adaptation gain of the G network, >= 0"),
+        "sigma_M": Key(1e-3, _number(0.0), "sigma-modification of the M network, >= 0"),
+        "sigma_C": Key(1e-3, _number(0.0), "sigma-modification of the C network, >= 0"),
+        "sigma_G": Key(1e-3, _number(0.0), "sigma-modification of the G network, >= 0"),
+        "q_centres": Key(7, _number(1, integer=True),
+                         "RBF centres per joint over the joint angles (a grid over the box "
+                         "between robot.q0 and the desired trajectory)"),
+        "qd_centres": Key(5, _number(1, integer=True),
+                          "RBF centres per joint over the joint velocities"),
+        "qd_limit": Key(6.0, _number(0.0, strict_lo=True),
+                        "the velocity centres span [-qd_limit, qd_limit] [rad/s]"),
+        "width_factor": Key(1.5, _number(0.0, strict_lo=True),
+                            "Gaussian widths in grid spacings"),
+    },
+    "learning": {
+        "K0": Key([-1.0, 0.1], _list(length=2),
+                  "initial policy [K1, K2] on every joint, u = -K0 xi + phi (the paper's "
+                  "[-1, 0.1]); K1 != 0 and it must stabilize the environment"),
+        "interval": Key(0.1, _number(0.0, strict_lo=True),
+                        "length of one data interval of eq. 29 [s], > 0"),
+        "intervals": Key(100, _number(5, integer=True),
+                         "data intervals before the learner learns and switches, >= 5 (the "
+                         "rank condition of eq. 30 needs 5 rows per joint)"),
+        "start": Key(0.5, _number(0.0),
+                     "time of the first interval boundary [s]: the data leave out the "
+                     "start-up transient before it"),
+        "exploration": Key(0.04, _number(0.0, strict_lo=True),
+                           "amplitude a of the exploration noise, phi = sum_k (a/k) sin(k t), "
+                           "k = 1..8 (eq. 70), > 0"),
+        "matched": Key(True, _boolean,
+                       "filter the learner's data through the observer's own transfer "
+                       "function (removes the observer-lag error of notes section 8)"),
+    },
     "solver": {
         "method": Key("rk4", _choice("rk4", "adaptive"), "integration method"),
         "dt": Key(1e-3, _number(0.0, 0.1, strict_lo=True), "RK4 step [s]"),
+        "log_every": Key(10, _number(1, integer=True),
+                         "log every log_every-th step (RK4) of the reproduction runs"),
     },
     "durations": {
         "tracking": Key(20.0, _number(0.0, strict_lo=True), "tracking study length [s]"),
-        "observer": Key(10.0, _number(0.0, strict_lo=True), "observer study length [s]"),
+        "observer": Key(10.0, _number(0.0, strict_lo=True),
+                        "observer study: the first seconds of the first learning run, shown "
+                        "in Figs. 21-22 and over which observer.rms_error is taken [s]"),
+        "after_learning": Key(1.5, _number(0.0),
+                              "time the learning runs go on after the learner has switched "
+                              "to the learned gain [s]: run length = learning.start + "
+                              "learning.interval * learning.intervals + after_learning"),
     },
 }
 
@@ -238,6 +309,25 @@ def _check_consistency(v: dict[str, dict[str, Any]]) -> None:
         if len(v["robot"][key]) != n:
             raise ScenarioError(f"robot.{key}", f"has {len(v['robot'][key])} entries, the "
                                 f"scenario has {n} joints (environment.rest)")
+    K1 = v["learning"]["K0"][0]
+    if K1 == 0:
+        raise ScenarioError("learning.K0", f"K1 = {K1} must be nonzero (the admittance "
+                            "computes its reference with K1^-1)")
+    stiffness = v["environment"]["stiffness"]
+    damping = v["environment"]["damping"]
+    for j in range(n):
+        g = stiffness[j] if isinstance(stiffness, list) else stiffness
+        c = damping[j] if isinstance(damping, list) else damping
+        if K1 >= g:
+            raise ScenarioError("learning.K0", f"K0 = {v['learning']['K0']} does not stabilize "
+                                f"joint {j + 1} of the environment: under u = -K0 xi its "
+                                f"eigenvalue is (K1 - G_E) / C_E = {(K1 - g) / c:.6g} >= 0; "
+                                f"K1 must be < G_E = {g}")
+    if v["solver"]["method"] == "rk4" and v["observer"]["bandwidth"] * v["solver"]["dt"] > 1:
+        raise ScenarioError("observer.bandwidth", f"w_o = {v['observer']['bandwidth']} with "
+                            f"solver.dt = {v['solver']['dt']}: w_o * dt = "
+                            f"{v['observer']['bandwidth'] * v['solver']['dt']:.3g} must be "
+                            "<= 1 for RK4 to resolve the observer; lower one of them")
     for i, m in enumerate(v["robot"]["masses"]):
         if m <= 0:
             raise ScenarioError(f"robot.masses[{i}]", f"must be > 0, got {m}")
