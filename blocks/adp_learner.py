@@ -317,8 +317,15 @@ class ADPLearner(Hybrid):
                 K0[np.ix_(u_idx, xi_idx)])
 
     # -- block methods ------------------------------------------------------------------
-    def _kron(self, xi: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _kron(self, xi: Any, u: Any, xp: Any = np) -> tuple[Any, Any]:
         """Per group ``kron(xi_g, xi_g)`` and ``kron(xi_g, u_g)``, concatenated."""
+        if xp is not np:  # CasADi columns: the same row-major Kronecker order
+            import casadi as ca
+
+            pairs = [(xi[[int(i) for i in a]], u[[int(j) for j in b]])
+                     for a, b in zip(self._xi_index, self._u_index)]
+            return (ca.vertcat(*[ca.kron(x, x) for x, _ in pairs]),
+                    ca.vertcat(*[ca.kron(x, v) for x, v in pairs]))
         xg, ug = xi[self._xi_index], u[self._u_index]  # (groups, m_g), (groups, r_g)
         return ((xg[:, :, None] * xg[:, None, :]).reshape(-1),
                 (xg[:, :, None] * ug[:, None, :]).reshape(-1))
@@ -329,25 +336,25 @@ class ADPLearner(Hybrid):
             return x[m: 2 * m]
         return xi_in
 
+    # output and derivative are plain arithmetic, so the compiled backend can
+    # trace them; update (storing rows, least squares) always runs in numpy.
     def output(self, t, x, xd, u, p, xp):
-        self._numpy_only(xp)
         lay = self._layout
-        K = xd[lay["K"]].reshape(self._n, 2 * self._n)
+        K = xp.reshape(xd[lay["K"]], (self._n, 2 * self._n))
         return K, xd[lay["learned"]][0], self._xi(x, u[0])
 
     def derivative(self, t, x, xd, u, p, xp):
-        self._numpy_only(xp)
         xi_in, u_in = u
         xi = self._xi(x, xi_in)
-        dxx, dxu = self._kron(xi, u_in)
+        dxx, dxu = self._kron(xi, u_in, xp)
         if not self._filtered:
-            return np.concatenate((dxx, dxu))
+            return xp.concatenate((dxx, dxu))
         m = 2 * self._n
         e, y = x[:m], x[m: 2 * m]
         # the observer's error dynamics, driven by xi instead of tau_ext
         de = -p.L1 @ e + y - xi_in
         dy = p.A_tau @ y + p.L2 @ e
-        return np.concatenate((de, dy, dxx, dxu))
+        return xp.concatenate((de, dy, dxx, dxu))
 
     def update(self, t, x, xd, u, p, xp):
         self._numpy_only(xp)

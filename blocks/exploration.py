@@ -134,5 +134,8 @@ class ExplorationNoise(Function):
         self.add_parameter("phases", ph)
 
     def output(self, t, u, p, xp):
-        # (n, terms) sines weighted by the amplitudes, summed over the terms
-        return (1.0 - u[0]) * (xp.sin(p.frequencies * t + p.phases) @ p.amplitudes)
+        # (n, terms) sines weighted by the amplitudes, summed over the terms; the
+        # frequencies are broadcast to the phases' (n, terms) first, because
+        # CasADi does not broadcast a vector against a matrix as numpy does
+        w = np.broadcast_to(p.frequencies, np.shape(p.phases))
+        return (1.0 - u[0]) * (xp.sin(w * t + p.phases) @ p.amplitudes)

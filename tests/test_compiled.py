@@ -193,3 +193,18 @@ def test_batch_of_copies_equals_separate_runs():
         simulate_batch(d, 0.5, params=[{"environment.stiffness": 1.0}, {}])
     with pytest.raises(Exception, match="stiffness"):
         simulate_batch(d, 0.5, params=[{"environment.stiffness": -1.0}])
+
+
+def test_the_fig2_diagram_traces_and_agrees_with_numpy():
+    from admittance.diagrams.fig2 import fig2_diagram
+
+    built = fig2_diagram(None, 1.0).build()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BackendWarning)  # no fallback allowed
+        b = simulate(built, 0.6, dt=1e-3, backend="compiled")
+    a = simulate(built, 0.6, dt=1e-3)
+    assert b.meta["backend"] == "compiled"
+    np.testing.assert_array_equal(a.events["learner"], b.events["learner"])
+    worst = max(float(np.max(np.abs(a[k] - b[k]))) for k in a)
+    print(f"Fig. 2, 0.6 s, numeric vs compiled: {worst:.1e}")
+    assert worst < 1e-9
