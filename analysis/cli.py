@@ -1,5 +1,20 @@
 """The ``admittance`` command.
 
+``admittance reproduce [--scenario FILE] [--out DIR] [--quick]``
+    Reproduce the paper's Section IV on a scenario (default: the paper's
+    own; see :mod:`admittance.analysis.reproduce`): the admittance adaptation
+    for every ``cost.Q``, trajectory tracking and the torque observer.  It
+    prints its progress and the wall time, and writes ``results.json``, one
+    PNG per figure and ``report.html`` into DIR (default
+    ``paper-reproduction``), all at once: a failed run leaves no report and
+    says which study failed.  ``--quick`` shortens the runs (a first look;
+    the tests use it).
+
+``admittance analyze [--scenario FILE] [--json OUT]``
+    Print the ARE comparison (Algorithm 1 on the environment alone against
+    python-control's LQR) and the stability report for every ``cost.Q`` of
+    a scenario; ``--json`` also writes them as JSON.
+
 ``admittance sweep --set KEY=V1,V2 [--set ...] [--out DIR] [--workers N] [--scheduler ADDR]``
     Run the example study on every combination of the given scenario keys
     (see :mod:`admittance.analysis.sweep`), locally in parallel or on a Dask
@@ -22,6 +37,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 __all__ = ["main"]
 
@@ -108,6 +124,75 @@ def _sweep(args: argparse.Namespace) -> int:
     return 1 if res.failed else 0
 
 
+def _load(path: str | None) -> Any:
+    from .scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(path)
+    except ScenarioError as exc:
+        print(f"admittance: invalid scenario: {exc}", file=sys.stderr)
+        return None
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from admittance.blocks import __version__
+
+    from .reproduce import ReproductionError, quick_scenario, reproduce, write_report
+
+    scenario = _load(args.scenario)
+    if scenario is None:
+        return 2
+    if args.quick:
+        scenario = quick_scenario(scenario)
+    print(f"admittance {__version__}: reproducing Yang et al. 2018, Section IV, on "
+          f"{scenario.source} -> {args.out}", flush=True)
+    start = time.perf_counter()
+
+    def progress(line: str) -> None:
+        print(line, flush=True)
+
+    try:
+        rep = reproduce(scenario, progress=progress)
+        write_report(rep, args.out, progress=progress)
+    except ReproductionError as exc:
+        print(f"admittance reproduce: {exc}\nno report was written to {args.out}",
+              file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - start
+    for entry in rep.results["learning"]:
+        print(f"Q = {entry['Q']:g}: ||K - K*|| = {entry['adp']['K_error']:.2e}, "
+              f"||P - P*|| = {entry['adp']['P_error']:.2e}")
+    print(f"tracking: max |q - q_d| over the last {rep.results['tracking']['window']:g} s = "
+          + ", ".join(f"{e:.3e}" for e in rep.results["tracking"]["max_error_last_5s"])
+          + " rad")
+    print(f"wall time {wall:.1f} s; open {Path(args.out) / 'report.html'}")
+    return 0
+
+
+def _analyze(args: argparse.Namespace) -> int:
+    from .analyze import analyze
+
+    scenario = _load(args.scenario)
+    if scenario is None:
+        return 2
+    start = time.perf_counter()
+    result = analyze(scenario)
+    print(result.text())
+    if args.json:
+        import json
+
+        from admittance.diagrams.result import atomic_path
+
+        from .report import jsonable
+
+        path = Path(args.json)
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(jsonable(result.as_dict()), indent=1, allow_nan=False))
+        print(f"wrote {path}")
+    print(f"wall time {time.perf_counter() - start:.1f} s")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``admittance`` console script."""
     parser = argparse.ArgumentParser(prog="admittance", description=__doc__.splitlines()[0])
@@ -124,6 +209,15 @@ def main(argv: list[str] | None = None) -> int:
     sw.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
     sw.add_argument("--scheduler", default=None, help="Dask scheduler address")
     sw.set_defaults(run=_sweep)
+    rp = sub.add_parser("reproduce", help="reproduce the paper's Section IV and write a report")
+    rp.add_argument("--scenario", default=None, help="scenario TOML file (default: the paper's)")
+    rp.add_argument("--out", default="paper-reproduction", help="output folder")
+    rp.add_argument("--quick", action="store_true", help="shortened runs (a first look)")
+    rp.set_defaults(run=_reproduce)
+    an = sub.add_parser("analyze", help="ARE comparison and stability report of a scenario")
+    an.add_argument("--scenario", default=None, help="scenario TOML file (default: the paper's)")
+    an.add_argument("--json", default=None, metavar="OUT", help="also write the data as JSON")
+    an.set_defaults(run=_analyze)
     args = parser.parse_args(argv)
     if getattr(args, "t_final", 1.0) <= 0 or getattr(args, "dt", 1.0) <= 0:
         parser.error("--t-final and --dt must be positive")

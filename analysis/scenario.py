@@ -18,6 +18,13 @@ Example file (every key is optional; the defaults are the paper's)::
     Q = [1.0, 5.0]       # a number or a list: one learning study per value
     R = 1.0
 
+and the sections ``[robot]`` (Table I arm), ``[observer]`` (bandwidth),
+``[admittance]`` (bandwidth), ``[inner_loop]`` (controller and gains),
+``[learning]`` (``K0``, intervals, start, exploration), ``[solver]`` and
+``[durations]`` that ``admittance reproduce`` uses.  Consistency checks
+name the key too: ``learning.K0`` must stabilize every joint of the
+environment, ``observer.bandwidth * solver.dt <= 1`` for RK4.
+
 :data:`SCHEMA` lists every key with its default and meaning;
 :func:`describe_schema` prints it.
 """
@@ -260,7 +267,7 @@ class Scenario:
 
 def default_scenario() -> Scenario:
     """The embedded default: the paper's Section IV."""
-    return parse_scenario({})
+    return parse_scenario({}, source="<default: the paper's Section IV>")
 
 
 def parse_scenario(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
