@@ -576,6 +576,17 @@ def _fmt(v: Any) -> str:
     return np.array2string(a, formatter={"float_kind": lambda x: f"{x:.4g}"}, separator=", ")
 
 
+def _paper_k2_note(paper: dict) -> str:
+    """What the paper's own learned K2 says about its reported error, for one Q."""
+    if not paper:
+        return ""
+    d2 = abs(paper["K_adp"][1] - paper["K_star"][1])
+    verdict = "more than" if d2 > paper["K_error"] else "consistent with"
+    return (f"the paper's learned K2 ({paper['K_adp'][1]:g}) is {d2:.3g} from its own K*2 "
+            f"({paper['K_star'][1]:g}), {verdict} its reported ||K - K*|| of "
+            f"{paper['K_error']:g}; ")
+
+
 def comparison_rows(st: LearningStudy) -> list[list[str]]:
     """The paper's printed numbers beside ours (joint 1, the paper's scalar problem).
 
@@ -604,8 +615,7 @@ def comparison_rows(st: LearningStudy) -> list[list[str]]:
         ["K learned (ADP), K1", _fmt(paper.get("K_adp", [None])[0]), _fmt(Ka[0]),
          _fmt(Ka[0]), exact],
         ["K learned (ADP), K2", _fmt(paper.get("K_adp", [None, None])[1]), _fmt(Ka[1]),
-         _fmt(Ka[1] / 10), "the paper's learned K2 is far from its own K*2 (0.00904 "
-         "against 0.0702 for Q = 1), more than its reported ||K - K*|| allows; " + exact],
+         _fmt(Ka[1] / 10), _paper_k2_note(paper) + exact],
         ["P learned (ADP)", _fmt(paper.get("P_adp")), _fmt(Pa), _fmt(S @ Pa @ S),
          "the paper's P_k has P12 > 0 where P* has P12 < 0; ours equals P* to the "
          "integration error"],
@@ -624,12 +634,15 @@ def comparison_rows(st: LearningStudy) -> list[list[str]]:
         r = st.result
         k = int(np.argmin(np.abs(r.t - 7.0)))
         ours = r["environment.tau_ext"][k, 0] if r.t[-1] >= 7.0 else None
+        t_switch = float(r.t[np.argmax(r["learner.learned"] > 0.5)])
         rows.append(["interaction torque at 7 s [N m]", _fmt(paper["torque_7s"]),
                      _fmt(ours), "—",
-                     "q~_d = 0.2 e^-t is 2e-4 rad at 7 s, so any policy's torque there is "
-                     "of the order of 1e-4 N m on this environment; the paper's -0.35 N m "
-                     "cannot come from the environment and trajectory it states "
-                     "(unexplained)."])
+                     "q~_d = 0.2 e^-t is 1.8e-4 rad at 7 s, so the optimal policy's "
+                     "steady torque there is of the order of K2 q~_d ~ 1e-4 N m; ours at "
+                     f"7 s is still the transient of the switch to the learned gain at "
+                     f"{t_switch:g} s (through the admittance filter). The paper's -0.35 N m "
+                     "is not explained by the environment and trajectory it states, and "
+                     "its timeline (when it switched) is not given."])
     return rows
 
 

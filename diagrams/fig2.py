@@ -10,21 +10,21 @@
        learner --K--> admittance.K,  learner --learned--> exploration.stop,
        exploration --phi--> admittance.phi                          (the ADP outer loop)
 
-=============  ===========================================================
-block          what it is
-=============  ===========================================================
-``desired``    :meth:`DesiredTrajectory.exosystem` ``q_d = rest + a e^(-decay t)``
-``admittance`` :class:`PolicyAdmittance`: the policy ``u = -K xi`` as a reference
-``controller`` :class:`RBFController` (eq. 48) or :class:`ComputedTorque`
-``robot``      :class:`Robot`, the Table I arm (``robot`` section), from ``q_d(0)``
-``environment`` :class:`JointDampingStiffness` (eq. 5) or any block with inputs
-               ``q``, ``qd`` and output ``tau_ext``
-``observer``   :meth:`MomentumObserver.from_bandwidth`, the same model as the robot
-``exploration`` :class:`ExplorationNoise` (eq. 70), switched off once learned
-``xi``         :class:`PolicyState`, ``xi = [q - q0; q_d - q0]``
-``u``          :class:`Gain` ``-1``: the environment's torque on the robot, ``-tau_hat``
-``learner``    :class:`ADPLearner`: Algorithm 1 online, observer-matched filtering
-=============  ===========================================================
+===============  ====================================================================
+block            what it is
+===============  ====================================================================
+``desired``      ``DesiredTrajectory.exosystem``: ``q_d = rest + a e^(-decay t)``
+``admittance``   ``PolicyAdmittance``: the policy ``u = -K xi`` as a reference
+``controller``   ``RBFController`` (eq. 48) or ``ComputedTorque``
+``robot``        ``Robot``, the Table I arm (``robot`` section), from ``q_d(0)``
+``environment``  ``JointDampingStiffness`` (eq. 5) or any block with inputs ``q``,
+                 ``qd`` and output ``tau_ext``
+``observer``     ``MomentumObserver.from_bandwidth``, the same model as the robot
+``exploration``  ``ExplorationNoise`` (eq. 70), switched off once learned
+``xi``           ``PolicyState``, ``xi = [q - q0; q_d - q0]``
+``u``            ``Gain`` of ``-1``: the environment's torque on the robot, ``-tau_hat``
+``learner``      ``ADPLearner``: Algorithm 1 online, observer-matched filtering
+===============  ====================================================================
 
 The wires are listed in :data:`FIG2_WIRES`; :attr:`Diagram.connections`
 lists those of a diagram.  To change an element, pass another block
