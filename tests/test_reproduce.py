@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from admittance.analysis import reproduce as rp
+from admittance.analysis import reproduce_report
 from admittance.analysis.cli import main
 from admittance.analysis.scenario import ScenarioError, load_scenario, parse_scenario
 
@@ -106,7 +107,7 @@ def test_an_interrupted_run_leaves_no_report(tmp_path, monkeypatch, capsys):
     out.mkdir()
     (out / "results.json").write_text("{}")
     monkeypatch.undo()
-    monkeypatch.setattr(rp, "_figures", broken)
+    monkeypatch.setattr(reproduce_report, "_figures", broken)
     small = rp.quick_scenario(parse_scenario({"cost": {"Q": 1.0}, "durations": {
         "tracking": 0.2}}))
     rep = rp.reproduce(small, progress=None)
