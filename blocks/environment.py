@@ -104,7 +104,18 @@ def _scalar(value: Any, what: str, block: str, *, nonnegative: bool) -> float:
     return out
 
 
-class JointDampingStiffness(Function):
+class _PassiveCoefficients:
+    """Mixin: parameter overrides of ``mass``, ``damping``, ``stiffness`` obey the
+    constructor's rules (``0.5`` means ``0.5 I``; a negative stiffness is refused)."""
+
+    def check_parameter(self, name: str, value: Any) -> Any:
+        if name in ("mass", "damping", "stiffness"):
+            n = self.params[name].shape[0]
+            return _coefficient(value, n, name, self.name, symmetric=name != "damping")
+        return super().check_parameter(name, value)
+
+
+class JointDampingStiffness(_PassiveCoefficients, Function):
     """Damping-stiffness environment in joint space, paper eq. (5)::
 
         tau_ext = C_E qd + G_E (q - q0)
@@ -167,20 +178,12 @@ class JointDampingStiffness(Function):
                                                      symmetric=True))
         self.add_parameter("q0", joint_vector(q0, n, "q0", block))
 
-    def check_parameter(self, name: str, value: Any) -> Any:
-        """Overrides of the coefficients obey the constructor's rules (e.g. ``0.5`` is
-        ``0.5 I``; a negative stiffness is refused)."""
-        if name in ("mass", "damping", "stiffness"):
-            n = self.params[name].shape[0]
-            return _coefficient(value, n, name, self.name, symmetric=name != "damping")
-        return super().check_parameter(name, value)
-
     def output(self, t, u, p, xp):
         q, qd = u
         return p.damping @ qd + p.stiffness @ (q - p.q0)
 
 
-class JointMassDampingStiffness(Function):
+class JointMassDampingStiffness(_PassiveCoefficients, Function):
     """Mass-damping-stiffness environment in joint space, paper Remark 1::
 
         tau_ext = M_E qdd + C_E qd + G_E (q - q0)
@@ -279,14 +282,6 @@ class JointMassDampingStiffness(Function):
         self.add_parameter("q0", joint_vector(q0, n, "q0", block))
 
         self.add_parameter("model", model)
-
-    def check_parameter(self, name: str, value: Any) -> Any:
-        """Overrides of the coefficients obey the constructor's rules (e.g. ``0.5`` is
-        ``0.5 I``; a negative stiffness is refused)."""
-        if name in ("mass", "damping", "stiffness"):
-            n = self.params[name].shape[0]
-            return _coefficient(value, n, name, self.name, symmetric=name != "damping")
-        return super().check_parameter(name, value)
 
     def output(self, t, u, p, xp):
         q, qd, tau, tau_other = u

@@ -54,6 +54,7 @@ up to the last good time (``err.result``).
 
 from __future__ import annotations
 
+import itertools
 import math
 import time as _time
 from collections.abc import Mapping
@@ -335,27 +336,35 @@ def simulate(
     return log.result(meta)
 
 
-def _do_updates(engine: Engine, log: _Log, t: float, x: np.ndarray, due: list[int]) -> np.ndarray:
-    engine.outputs(t, x)
-    x = engine.update(t, x, due)
-    for k in due:
-        log.events.setdefault(engine.discrete_leaves[k].name, []).append(t)
-    return x
+class _Schedule:
+    """The intervals between update times, and the updates due at a time."""
+
+    def __init__(self, events: list[tuple[float, list[int]]], t0: float, t1: float):
+        self.due = dict(events)
+        bounds = sorted({t0, t1, *[t for t in self.due if t0 < t < t1]})
+        self.intervals = list(itertools.pairwise(bounds))
+
+    def update(self, engine: Engine, log: _Log, t: float, x: np.ndarray) -> np.ndarray:
+        """Run the updates due at ``t`` (reading the outputs just before); the new ``x``."""
+        due = self.due.get(t)
+        if not due:
+            return x
+        engine.outputs(t, x)
+        x = engine.update(t, x, due)
+        for k in due:
+            log.events.setdefault(engine.discrete_leaves[k].name, []).append(t)
+        return x
 
 
 def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
              events: list, *, dt: float, log_every: int, **_: Any) -> int:
     rhs = engine.rhs
-    marks = [t for t, _ in events]
-    bounds = sorted({t0, t1, *[t for t in marks if t0 < t < t1]})
-    ev = {t: due for t, due in events}
+    sched = _Schedule(events, t0, t1)
     step = 0
     nfev = 0
     t = t0
-    for seg in range(len(bounds) - 1):
-        ta, tb = bounds[seg], bounds[seg + 1]
-        if ta in ev:
-            x = _do_updates(engine, log, ta, x, ev[ta])
+    for ta, tb in sched.intervals:
+        x = sched.update(engine, log, ta, x)
         n = max(1, math.ceil((tb - ta) / dt - 1e-9))
         h = (tb - ta) / n
         for i in range(n):
@@ -372,8 +381,7 @@ def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
             if not np.isfinite(x_new).all():
                 _diagnose_rk4(engine, log, t, x, h, x_new)
             x = x_new
-    if t1 in ev:
-        x = _do_updates(engine, log, t1, x, ev[t1])
+    x = sched.update(engine, log, t1, x)
     engine.checked_outputs(t1, x, *_last(log))
     log.add(t1, x)
     return nfev + 1
@@ -383,14 +391,11 @@ def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: f
                       events: list, *, dt: float, log_every: int, compiled: Any,
                       **_: Any) -> int:
     """RK4 in compiled segments between update times; updates run in Python."""
-    ev = {t: due for t, due in events}
-    bounds = sorted({t0, t1, *[t for t in ev if t0 < t < t1]})
+    sched = _Schedule(events, t0, t1)
     step = 0
     nfev = 0
-    for seg in range(len(bounds) - 1):
-        ta, tb = bounds[seg], bounds[seg + 1]
-        if ta in ev:
-            x = _do_updates(engine, log, ta, x, ev[ta])
+    for ta, tb in sched.intervals:
+        x = sched.update(engine, log, ta, x)
         n = max(1, math.ceil((tb - ta) / dt - 1e-9))
         h = (tb - ta) / n
         times, states, ys, x_new = compiled.run_segment(x, ta, h, n)
@@ -406,8 +411,7 @@ def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: f
         step += n
         nfev += 4 * n
         x = x_new
-    if t1 in ev:
-        x = _do_updates(engine, log, t1, x, ev[t1])
+    x = sched.update(engine, log, t1, x)
     engine.checked_outputs(t1, x, *_last(log))
     log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
     return nfev + 1
@@ -417,14 +421,11 @@ def _run_cvodes(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
                 events: list, *, rtol: float, atol: float, log_dt: float | None,
                 compiled: Any, **_: Any) -> int:
     """CVODES (BDF with the exact Jacobian) between update times; updates in Python."""
-    ev = {t: due for t, due in events}
-    bounds = sorted({t0, t1, *[t for t in ev if t0 < t < t1]})
+    sched = _Schedule(events, t0, t1)
     step = log_dt if log_dt is not None else (t1 - t0) / 1000
     grid = t0 + step * np.arange(math.floor((t1 - t0) / step + 1e-9) + 1)
-    for seg in range(len(bounds) - 1):
-        ta, tb = bounds[seg], bounds[seg + 1]
-        if ta in ev:
-            x = _do_updates(engine, log, ta, x, ev[ta])
+    for ta, tb in sched.intervals:
+        x = sched.update(engine, log, ta, x)
         inside = grid[(grid > ta + 1e-12 * max(1.0, abs(ta)))
                       & (grid < tb - 1e-12 * max(1.0, abs(tb)))]
         t_eval = np.concatenate([[ta], inside, [tb]])
@@ -440,8 +441,7 @@ def _run_cvodes(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
                                   f"and {tb:.9g} s", time=ta)
         log.add_chunk(t_eval[:-1], states[:-1], ys[:-1])
         x = x_new
-    if t1 in ev:
-        x = _do_updates(engine, log, t1, x, ev[t1])
+    x = sched.update(engine, log, t1, x)
     engine.checked_outputs(t1, x, *_last(log))
     log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
     return 0
@@ -481,17 +481,14 @@ def _raise_state(engine: Engine, t: float, x_good: np.ndarray, x_bad: np.ndarray
 def _run_adaptive(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
                   events: list, *, method: str, rtol: float, atol: float, max_step: float,
                   log_dt: float | None, **_: Any) -> int:
-    ev = {t: due for t, due in events}
-    bounds = sorted({t0, t1, *[t for t in ev if t0 < t < t1]})
+    sched = _Schedule(events, t0, t1)
     grid = None
     if log_dt is not None:
         n = math.floor((t1 - t0) / log_dt + 1e-9)
         grid = t0 + log_dt * np.arange(n + 1)
     nfev = 0
-    for seg in range(len(bounds) - 1):
-        ta, tb = bounds[seg], bounds[seg + 1]
-        if ta in ev:
-            x = _do_updates(engine, log, ta, x, ev[ta])
+    for ta, tb in sched.intervals:
+        x = sched.update(engine, log, ta, x)
         t_eval = None
         if grid is not None:
             inside = grid[(grid >= ta) & (grid < tb - 1e-12 * max(1.0, abs(tb)))]
@@ -518,8 +515,7 @@ def _run_adaptive(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float
                 "method='BDF' or 'Radau' or 'LSODA'; a diverging one needs other gains",
                 time=t_bad, result=None)
         x = ys[-1]
-    if t1 in ev:
-        x = _do_updates(engine, log, t1, x, ev[t1])
+    x = sched.update(engine, log, t1, x)
     engine.checked_outputs(t1, x, *_last(log))
     log.add(t1, x)
     return nfev
