@@ -32,6 +32,7 @@ import numpy as np
 
 from .block import Continuous
 from .errors import BlockError
+from .validation import policy_gain
 
 __all__ = ["Admittance", "PolicyAdmittance"]
 
@@ -338,10 +339,10 @@ class PolicyAdmittance(_DeviationModel):
                  name: str | None = None):
         super().__init__(name)
         block = self.name
-        K0 = np.array(K0, dtype=float)
-        if K0.ndim != 2 or K0.shape[1] != 2 * K0.shape[0] or not np.all(np.isfinite(K0)):
-            raise BlockError(f"parameter 'K0' must be a finite (n, 2n) policy gain, got shape "
-                             f"{K0.shape}", block=block)
+        try:
+            K0 = policy_gain(K0)
+        except ValueError as exc:
+            raise BlockError(str(exc), block=block) from None
         n = K0.shape[0]
         if np.linalg.cond(K0[:, :n]) > 1e12:
             raise BlockError(f"parameter 'K0': its first block K1 = {K0[:, :n].tolist()} must "

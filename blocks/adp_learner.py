@@ -34,7 +34,7 @@ import numpy as np
 
 from .block import Function, Hybrid
 from .errors import BlockError
-from .validation import square_matrix
+from .validation import policy_gain, square_matrix
 
 __all__ = ["ADPLearner", "PolicyState"]
 
@@ -193,10 +193,10 @@ class ADPLearner(Hybrid):
                  name: str | None = None):
         super().__init__(name)
         block = self.name
-        K0 = np.array(K0, dtype=float)
-        if K0.ndim != 2 or K0.shape[1] != 2 * K0.shape[0] or not np.all(np.isfinite(K0)):
-            raise BlockError(f"parameter 'K0' must be a finite (n, 2n) gain, got shape "
-                             f"{K0.shape}", block=block)
+        try:
+            K0 = policy_gain(K0)
+        except ValueError as exc:
+            raise BlockError(str(exc), block=block) from None
         n = K0.shape[0]
         Qn, Rn = _weight(Q, n, "Q", block), _weight(R, n, "R", block)
         if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) \

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["square_matrix"]
+__all__ = ["policy_gain", "square_matrix"]
 
 
 def square_matrix(value: Any, n: int, what: str) -> np.ndarray:
@@ -34,3 +34,19 @@ def square_matrix(value: Any, n: int, what: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what} has non-finite entries: {arr.tolist()}")
     return arr
+
+
+def policy_gain(value: Any, what: str = "K0") -> np.ndarray:
+    """``value`` as a finite ``(n, 2n)`` admittance policy gain (``u = -K xi``,
+    ``xi = [q~; q~_d]``); raises :class:`ValueError` naming ``what`` otherwise.
+
+    Examples
+    --------
+    >>> policy_gain([[-1.0, 0.1]]).shape
+    (1, 2)
+    """
+    K = np.array(value, dtype=float)
+    if K.ndim != 2 or K.shape[1] != 2 * K.shape[0] or not np.all(np.isfinite(K)):
+        raise ValueError(f"parameter '{what}' must be a finite (n, 2n) policy gain, got shape "
+                         f"{K.shape}")
+    return K
