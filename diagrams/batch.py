@@ -121,7 +121,7 @@ def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], para
         fn = cd.step.mapaccum(f"rk4_{size}", size).map(B)
         while n - done >= size:
             t_chunk = np.tile(times[done:done + size], B).reshape(1, -1)
-            xs, ys = fn(x, t_chunk, h, np.repeat(P, size, axis=1))
+            xs, ys = fn(x, t_chunk, h, np.zeros((0, 1)), np.repeat(P, size, axis=1))
             xs = np.asarray(xs, dtype=float).reshape(-1, B, size)
             xs_parts.append(xs)
             ys_parts.append(np.asarray(ys, dtype=float).reshape(-1, B, size))

@@ -34,6 +34,7 @@ from admittance.blocks.evaluate import call_output, output_tuple
 from admittance.blocks.namespaces import casadi_xp, to_casadi
 
 from .build import BuiltDiagram
+from .codegen import CompileInfo, CompilerError, compile_functions
 from .engine import Engine
 
 __all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError"]
@@ -51,6 +52,12 @@ class UntraceableBlockError(AdmittanceError, TypeError):
 
 class BackendWarning(UserWarning):
     """The compiled backend fell back to the numeric one (the message says why)."""
+
+
+def _c_name(name: str) -> str:
+    """``name`` with every character that is not a C identifier's replaced by ``_``."""
+    kept = (ch if (ch.isascii() and ch.isalnum()) or ch == "_" else "_" for ch in name)
+    return "".join(kept) or "diagram"
 
 
 def _view(sym: Any, shape: tuple[int, ...]) -> Any:
@@ -86,8 +93,14 @@ class CompiledDiagram:
         Parameter overrides (as for :func:`simulate`); they are baked into
         the traced functions as constants.
     jit
-        Compile the functions to C with the system compiler (CasADi's JIT);
-        pays off for long runs, costs seconds of compile time.
+        Compile the RK4 step and its step loops to C with the system
+        compiler (:func:`~admittance.diagrams.codegen.compile_functions`);
+        the library is cached on disk by the hash of its source, so the
+        compile time (reported in ``compile_info``) is paid once per machine.
+        Raises :class:`~admittance.diagrams.codegen.CompilerError` without a
+        compiler.
+    jit_flags
+        The compiler's flags (default ``-O2``).
     graph
         ``"SX"`` (scalar expression graph, the default: fastest for small
         blocks) or ``"MX"`` (matrix graph: keeps CasADi functions such as the
@@ -100,7 +113,8 @@ class CompiledDiagram:
     """
 
     def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False,
-                 symbolic: tuple[str, ...] = (), graph: str = "SX"):
+                 symbolic: tuple[str, ...] = (), graph: str = "SX",
+                 jit_flags: tuple[str, ...] = ("-O2",)):
         if graph not in ("SX", "MX"):
             raise ValueError(f"graph must be 'SX' or 'MX', got {graph!r}")
         self.S = ca.SX if graph == "SX" else ca.MX
@@ -108,10 +122,10 @@ class CompiledDiagram:
         # it keeps its legacy numpy behaviour; that behaviour is what tracing uses
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", category=FutureWarning, module="casadi")
-            self._trace(built, params, jit, symbolic)
+            self._trace(built, params, jit, symbolic, tuple(jit_flags))
 
     def _trace(self, built: BuiltDiagram, params: Any, jit: bool,
-               symbolic: tuple[str, ...]) -> None:
+               symbolic: tuple[str, ...], jit_flags: tuple[str, ...]) -> None:
         self.built = built
         self.engine = Engine(built, params)
         eng = self.engine
@@ -184,40 +198,76 @@ class CompiledDiagram:
                 raise UntraceableBlockError(leaf.name, f"derivative() raised "
                                             f"{type(exc).__name__}: {exc}") from exc
             derivs.append(_flat(d, b.state_shape, "derivative", leaf.name))
-        dx = ca.vertcat(*derivs) if derivs else self.S.zeros(0, 1)
-        y = ca.vertcat(*signals[: built.n_outputs])
-        args = [self.t, self.x, *self.xd, self.p]
-        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}} \
-            if jit else {}
-        self.rhs = ca.Function("rhs", args, [dx])
-        self.outputs = ca.Function("outputs", args, [y])
+        dx = ca.densify(ca.vertcat(*derivs)) if derivs else self.S.zeros(0, 1)
+        y = ca.densify(ca.vertcat(*signals[: built.n_outputs]))
+        dx, y = self._used_discrete(dx, y)
+        args = [self.t, self.x, self.xdu, self.p]
+        # cse merges what blocks compute twice (a basis evaluated for two
+        # outputs, the outputs and the first RK4 stage): ~20 % fewer instructions
+        opts = {"cse": True} if self.S is ca.SX else {}
+        self.rhs = ca.Function("rhs", args, [dx], opts)
+        self.outputs = ca.Function("outputs", args, [y], opts)
         self.offsets = np.cumsum([0] + [int(np.prod(s)) if s else 1
                                         for s in built.slot_shapes[: built.n_outputs]])
-        self._segments: dict[int, ca.Function] = {}
+        self._segments: dict[int, _Call] = {}
         self._integrators: dict[tuple, ca.Function] = {}
-        self._output_maps: dict[int, ca.Function] = {}
+        self._output_maps: dict[int, _Call] = {}
+        self._integrator_calls: dict[tuple, _Call] = {}
         # one RK4 step from (t_k, x_k); logs the outputs at the step's start
         h = self.S.sym("h")
-        f = self.rhs
-        xd = self.xd
-        pp = self.p
-        k1 = f(self.t, self.x, *xd, pp)
-        k2 = f(self.t + h / 2, self.x + h / 2 * k1, *xd, pp)
-        k3 = f(self.t + h / 2, self.x + h / 2 * k2, *xd, pp)
-        k4 = f(self.t + h, self.x + h * k3, *xd, pp)
+        f, xdu, pp = self.rhs, self.xdu, self.p
+        k1 = f(self.t, self.x, xdu, pp)
+        k2 = f(self.t + h / 2, self.x + h / 2 * k1, xdu, pp)
+        k3 = f(self.t + h / 2, self.x + h / 2 * k2, xdu, pp)
+        k4 = f(self.t + h, self.x + h * k3, xdu, pp)
         x_next = self.x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        # With jit, the step is compiled to C once; the segments below loop
-        # over it in CasADi's virtual machine, so no segment needs compiling.
-        self.step = ca.Function("rk4_step", [self.x, self.t, h, *xd, pp],
-                                [x_next, self.outputs(self.t, self.x, *xd, pp)], opts)
+        self.step = ca.Function("rk4_step", [self.x, self.t, h, xdu, pp],
+                                [x_next, self.outputs(self.t, self.x, xdu, pp)], opts)
+        self.compile_info: CompileInfo | None = None
+        self._chunk_functions: dict[int, ca.Function] = {}
+        if jit:
+            # The step and one mapaccum per chunk length in one C library: the
+            # loops over steps run in C, and the library is cached on disk.
+            chunks = [self._loop(n) for n in self.CHUNKS if n > 1]
+            loaded, self.compile_info = compile_functions(
+                [self.step, *chunks], f"diagram_{_c_name(built.name)}", flags=jit_flags)
+            self.step = loaded["rk4_step"]
+            self._chunk_functions = {n: loaded[f"rk4_{n}"] for n in self.CHUNKS if n > 1}
         self.p_value = np.concatenate(
             [np.ravel(eng.params[built.leaf(k.rpartition(".")[0]).index][k.rpartition(".")[2]])
              for k in self.symbolic]) if self.symbolic else np.zeros(0)
 
+    def _used_discrete(self, dx: Any, y: Any) -> tuple[Any, Any]:
+        """Replace the discrete-state inputs by the entries the functions read.
+
+        A hybrid block may keep thousands of discrete numbers (the ADP
+        learner's data sums) of which the continuous part reads a few (the
+        policy gain); passing only those keeps every segment call cheap.
+        Sets ``xd_used`` (indices into the stacked discrete states) and ``xdu``.
+        """
+        xd_all = ca.vertcat(*self.xd) if self.xd else self.S.zeros(0, 1)
+        n = xd_all.numel()
+        if self.S is not ca.SX or n == 0:
+            self.xd_used = np.arange(n)
+            self.xdu = xd_all if n else self.S.sym("xd", 0)
+            return dx, y
+        both = ca.vertcat(dx, y)
+        used = np.flatnonzero(ca.which_depends(both, xd_all, 1, False)) if both.numel() \
+            else np.zeros(0, dtype=int)
+        self.xd_used = used
+        self.xdu = ca.SX.sym("xd", len(used))
+        full = ca.SX.zeros(n, 1)
+        for k, i in enumerate(used):
+            full[int(i)] = self.xdu[k]
+        dx, y = ca.substitute([dx, y], [xd_all], [full])
+        return dx, y
+
     # Segments are built for these lengths only, and longer runs are cut into
-    # them: building a mapaccum costs ~10 us per step, so building one per
-    # distinct segment length would cost more than the integration itself.
-    CHUNKS = (4096, 1024, 256, 64, 16, 4, 1)
+    # them: building one mapaccum per distinct segment length would cost more
+    # than the integration, and building grows faster than the length (the
+    # Fig. 2 step: 0.02 s for 64 steps, 0.18 s for 256, 2.0 s for 1024), while
+    # a call costs a few microseconds, negligible against 256 steps.
+    CHUNKS = (256, 64, 16, 4, 1)
 
     def verify(self, t: float, x: np.ndarray) -> None:
         """Compare the traced functions with the numeric engine at ``(t, x)``.
@@ -238,18 +288,27 @@ class CompiledDiagram:
                 raise UntraceableBlockError(name.rpartition(".")[0], (
                     f"its traced output '{name}' is {a} at t = {t:g}, the numeric one {b} "
                     "(Python math or float() on a signal?)"))
-        dx = np.asarray(self.rhs(t, x, *self.discrete_values(), self.p_value),
+        dx = np.asarray(self.rhs(t, x, self.discrete_values(), self.p_value),
                         dtype=float).ravel()
         if not np.allclose(dx, dx_num, rtol=1e-9, atol=1e-12):
             i = int(np.argmax(np.abs(dx - dx_num)))
             raise UntraceableBlockError(eng.locate_state(i).split("[")[0], (
                 f"its traced derivative differs from the numeric one at t = {t:g}"))
 
-    def segment(self, n: int) -> ca.Function:
-        """``n`` RK4 steps in one call: ``(x0, t[1 x n], h, xd...) -> (x_n..., y...)``."""
+    def segment(self, n: int) -> _Call:
+        """``n`` RK4 steps in one call: ``(x0, t[1 x n], h, xd, p) -> (x_1..x_n, y_0..y_n-1)``."""
         if n not in self._segments:
-            self._segments[n] = self.step.mapaccum(f"rk4_{n}", n)
+            fn = self._chunk_functions.get(n)
+            self._segments[n] = _Call(fn if fn is not None else self._loop(n))
         return self._segments[n]
+
+    def _loop(self, n: int) -> ca.Function:
+        """The step repeated ``n`` times (``mapaccum``), with ``h``, ``xd`` and ``p``
+        given once instead of once per step."""
+        x0, times, h = ca.MX.sym("x0", self.engine.nx), ca.MX.sym("t", 1, n), ca.MX.sym("h")
+        xdu, p = ca.MX.sym("xd", self.xdu.numel()), ca.MX.sym("p", self.p.numel())
+        xs, ys = self.step.mapaccum(f"rk4_loop_{n}", n)(x0, times, h, xdu, p)
+        return ca.Function(f"rk4_{n}", [x0, times, h, xdu, p], [xs, ys])
 
     def cvodes(self, tau: tuple[float, ...], rtol: float, atol: float) -> ca.Function:
         """A CVODES integrator (BDF, exact Jacobian by CasADi's AD) over one segment.
@@ -260,9 +319,8 @@ class CompiledDiagram:
         key = (tau, rtol, atol)
         if key not in self._integrators:
             ta, length, s = self.S.sym("ta"), self.S.sym("length"), self.S.sym("tau")
-            xd = ca.vertcat(*self.xd) if self.xd else self.S.zeros(0, 1)
-            ode = length * self.rhs(ta + s * length, self.x, *self.xd, self.p_value)
-            dae = {"x": self.x, "p": ca.vertcat(ta, length, xd), "t": s, "ode": ode}
+            ode = length * self.rhs(ta + s * length, self.x, self.xdu, self.p_value)
+            dae = {"x": self.x, "p": ca.vertcat(ta, length, self.xdu), "t": s, "ode": ode}
             self._integrators[key] = ca.integrator(
                 "cvodes_segment", "cvodes", dae, 0.0, list(tau[1:]),
                 {"reltol": rtol, "abstol": atol, "max_num_steps": 100000})
@@ -273,49 +331,91 @@ class CompiledDiagram:
         """States and outputs at ``t_eval`` (which starts at ``ta`` and ends at ``tb``)."""
         length = tb - ta
         tau = tuple(np.round((t_eval - ta) / length, 14).tolist())
-        xd = self.discrete_values()
-        p = np.concatenate([[ta, length], *xd]) if xd else np.array([ta, length])
-        res = self.cvodes(tau, rtol, atol)(x0=x0, p=p)
-        xs = np.concatenate([x0.reshape(-1, 1),
-                             np.asarray(res["xf"], dtype=float).reshape(self.engine.nx, -1)],
-                            axis=1)
+        xdu = self.discrete_values()
+        key = (tau, rtol, atol)
+        if key not in self._integrator_calls:
+            self._integrator_calls[key] = _Call(self.cvodes(tau, rtol, atol))
+        call = self._integrator_calls[key]
+        names = call.fn.name_in()
+        values = [np.zeros(a.size) for a in call.args]
+        values[names.index("x0")] = x0
+        values[names.index("p")] = np.concatenate([[ta, length], xdu])
+        try:
+            xf = call(*values)[call.fn.name_out().index("xf")]
+        except RuntimeError:
+            del self._integrator_calls[key]  # a failed solver may leave its memory unusable
+            raise
         n = len(t_eval)
+        xs = np.concatenate([x0.reshape(1, -1), xf.reshape(n - 1, self.engine.nx)])
         if n not in self._output_maps:
-            self._output_maps[n] = self.outputs.map(n)
-        ys = np.asarray(self._output_maps[n](t_eval.reshape(1, -1), xs,
-                                             *[np.tile(v.reshape(-1, 1), (1, n)) for v in xd],
-                                             np.tile(self.p_value.reshape(-1, 1), (1, n))),
-                        dtype=float).reshape(-1, n)
-        return xs.T, ys.T, xs[:, -1].copy()
+            self._output_maps[n] = _Call(self._output_map(n))
+        ys = self._output_maps[n](t_eval, xs, xdu, self.p_value)[0].reshape(n, -1).copy()
+        return xs, ys, xs[-1].copy()
 
-    def discrete_values(self) -> list[np.ndarray]:
-        """The engine's current discrete states, flattened row-major."""
-        return [np.reshape(v, -1) for v in self.engine.xd]
+    def _output_map(self, n: int) -> ca.Function:
+        """The outputs at ``n`` (time, state) columns, with ``xd`` and ``p`` given once."""
+        times, xs = ca.MX.sym("t", 1, n), ca.MX.sym("x", self.engine.nx, n)
+        xdu, p = ca.MX.sym("xd", self.xdu.numel()), ca.MX.sym("p", self.p.numel())
+        return ca.Function(f"outputs_{n}", [times, xs, xdu, p],
+                           [self.outputs.map(n)(times, xs, xdu, p)])
+
+    def discrete_values(self) -> np.ndarray:
+        """The entries of the engine's discrete states that the traced functions read."""
+        xd = self.engine.xd
+        if not len(self.xd_used):
+            return np.zeros(0)
+        return np.concatenate([np.reshape(v, -1) for v in xd])[self.xd_used]
 
     def run_segment(self, x0: np.ndarray, ta: float, h: float, n: int
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Integrate ``n`` steps from ``(ta, x0)``; returns the step-start times, the
-        states ``(n, nx)`` at the step starts and the final state."""
+        states ``(n, nx)`` and flat outputs ``(n, ny)`` at the step starts, and the
+        final state."""
         times = ta + h * np.arange(n)
-        xd = self.discrete_values()
+        xdu = self.discrete_values()
+        nx = self.engine.nx
         xs_parts, ys_parts = [], []
         x, done = x0, 0
         for size in self.CHUNKS:
             while n - done >= size:
-                xs, ys = self.segment(size)(x, times[done:done + size].reshape(1, -1), h, *xd,
-                                            self.p_value)
-                xs = np.asarray(xs, dtype=float).reshape(self.engine.nx, size)
-                xs_parts.append(xs)
-                ys_parts.append(np.asarray(ys, dtype=float).reshape(-1, size))
-                x = xs[:, -1]
+                xs, ys = self.segment(size)(x, times[done:done + size], h, xdu, self.p_value)
+                # column-major (nx, size) buffers: row k of the reshape is step k
+                xs_parts.append(xs.reshape(size, nx).copy())
+                ys_parts.append(ys.reshape(size, -1).copy())
+                x = xs_parts[-1][-1]
                 done += size
-        xs = np.concatenate(xs_parts, axis=1)
-        states = np.concatenate([x0.reshape(-1, 1), xs[:, :-1]], axis=1).T
-        return times, states, np.concatenate(ys_parts, axis=1).T, xs[:, -1].copy()
+        xs = np.concatenate(xs_parts)
+        states = np.concatenate([x0.reshape(1, -1), xs[:-1]])
+        return times, states, np.concatenate(ys_parts), xs[-1].copy()
 
     def output_row(self, t: float, x: np.ndarray) -> np.ndarray:
-        return np.asarray(self.outputs(t, x, *self.discrete_values(), self.p_value),
+        return np.asarray(self.outputs(t, x, self.discrete_values(), self.p_value),
                           dtype=float).ravel()
+
+
+class _Call:
+    """Evaluate a CasADi function on preallocated numpy buffers.
+
+    A plain call converts every argument through SWIG, which costs ~0.1 ms
+    for a few thousand numbers; ``Function.buffer`` reads and writes the
+    arrays in place.  The results are overwritten by the next call.
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._buf, self._eval = fn.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *values: Any) -> list[np.ndarray]:
+        for arg, value in zip(self.args, values, strict=True):
+            arg[:] = np.ravel(value)
+        self._eval()
+        return self.res
 
 
 def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool) -> CompiledDiagram | None:
@@ -328,7 +428,12 @@ def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool) -> CompiledDiag
     if not params and jit in cache:
         return cache[jit]
     try:
-        compiled = CompiledDiagram(built, params, jit=jit)
+        try:
+            compiled = CompiledDiagram(built, params, jit=jit)
+        except CompilerError as exc:
+            warnings.warn(f"{exc}; the compiled backend runs in CasADi's virtual machine",
+                          BackendWarning, stacklevel=3)
+            compiled = CompiledDiagram(built, params, jit=False)
         if not params:
             cache[jit] = compiled
         return compiled

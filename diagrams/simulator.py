@@ -226,7 +226,14 @@ def simulate(
         :mod:`admittance.diagrams.compiled`).  A diagram with a block that
         cannot be traced warns and runs numerically.
     jit
-        With the compiled backend, compile to C with the system compiler.
+        With the compiled backend, compile the RK4 step and its loops to C
+        with the system compiler; the library is cached on disk (see
+        :mod:`admittance.diagrams.codegen`), so only the first run on a
+        machine pays the compile time.  ``meta["compile_time"]`` is the time
+        spent tracing and compiling (or loading) in this call,
+        ``meta["library_cached"]`` says whether the library came from the
+        cache.  Without a C compiler it warns and runs in CasADi's virtual
+        machine.
 
     Returns
     -------
@@ -305,6 +312,10 @@ def simulate(
     meta["backend"] = "compiled" if compiled is not None else "numeric"
     if backend == "compiled":
         meta.update(jit=jit, compile_time=compile_time)
+        info = getattr(compiled, "compile_info", None)
+        if info is not None:  # the C library: its path and whether the disk cache had it
+            meta.update(library=str(info.library), library_cached=info.cached,
+                        library_seconds=info.seconds)
     if solver == "rk4":
         meta.update(dt=dt, log_every=int(log_every))
     elif solver == "cvodes":

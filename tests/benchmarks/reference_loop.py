@@ -15,12 +15,15 @@ It exits non-zero if any run disagrees with the reference answers
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
 
+import casadi as ca
 import control as ct
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -174,6 +177,74 @@ def run_control(sys_):
     return resp.time, y[:, 0:2], y[:, 2:4], y[:, 4:6], CONTROL_CALLS[0]
 
 
+# -- the same ODE written by hand in CasADi (the reference table's limit rows) ----
+def casadi_ode():
+    """The monolithic RHS as one CasADi SX expression, as ``peers/b_casadi.py`` writes it."""
+    x, t = ca.SX.sym("x", 8), ca.SX.sym("t")
+    q1, q2, qd1, qd2 = x[0], x[1], x[2], x[3]
+    c2, s2 = ca.cos(q2), ca.sin(q2)
+    m11, m12, m22 = rm.A1 + 2 * rm.A2 * c2, rm.A3 + rm.A2 * c2, rm.A3
+    h = -rm.A2 * s2
+    c11, c12, c21, c22 = h * qd2, h * (qd1 + qd2), -h * qd1, 0.0
+    c12q = ca.cos(q1 + q2)
+    g1, g2 = rm.G1C * ca.cos(q1) + rm.G2C * c12q, rm.G2C * c12q
+    te1, te2 = rm.CE * qd1 + rm.GE * (q1 - rm.Q0[0]), rm.CE * qd2 + rm.GE * (q2 - rm.Q0[1])
+    e = ca.exp(-t)
+    tau1 = g1 + rm.KP * (0.3 + 0.2 * e - q1) - rm.KD * qd1 + x[6]
+    tau2 = g2 + rm.KP * (0.3 * e - q2) - rm.KD * qd2 + x[7]
+    b1 = tau1 - (c11 * qd1 + c12 * qd2) - g1 - te1
+    b2 = tau2 - (c21 * qd1 + c22 * qd2) - g2 - te2
+    det = m11 * m22 - m12 * m12
+    r1 = m11 * qd1 + m12 * qd2 - x[4]
+    r2 = m12 * qd1 + m22 * qd2 - x[5]
+    u1 = tau1 + (c11 * qd1 + c21 * qd2) - g1
+    u2 = tau2 + (c12 * qd1 + c22 * qd2) - g2
+    xdot = ca.vertcat(qd1, qd2, (m22 * b1 - m12 * b2) / det, (-m12 * b1 + m11 * b2) / det,
+                      u1 - x[6] + rm.L1 * r1, u2 - x[7] + rm.L1 * r2, rm.L2 * r1, rm.L2 * r2)
+    return x, t, xdot
+
+
+def hand_written_rk4(jit_dir, n=10000, h=1e-3):
+    """RK4 1 ms, the step mapaccum'ed over all steps, JIT-compiled with CasADi's
+    'shell' compiler (gcc -O3 -march=native), as in the reference table."""
+    x, t, xdot = casadi_ode()
+    f = ca.Function("f", [x, t], [xdot])
+    k1 = f(x, t)
+    k2 = f(x + h / 2 * k1, t + h / 2)
+    k3 = f(x + h / 2 * k2, t + h / 2)
+    k4 = f(x + h * k3, t + h)
+    step = ca.Function("step", [x, t], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    xs, ts = ca.MX.sym("x0", 8), ca.MX.sym("t", 1, n)
+    cwd = os.getcwd()
+    os.chdir(jit_dir)  # CasADi writes its jit temporaries to the working directory
+    try:
+        sim = ca.Function("simj", [xs, ts], [step.mapaccum("sim", n)(xs, ts)],
+                          {"jit": True, "compiler": "shell", "jit_temp_suffix": False,
+                           "jit_name": "hand_rk4",
+                           "jit_options": {"flags": ["-O3", "-march=native"],
+                                           "directory": str(jit_dir)}})
+    finally:
+        os.chdir(cwd)
+    grid = (np.arange(n) * h).reshape(1, -1)
+
+    def run():
+        X = np.hstack((rm.X0[:, None], np.asarray(sim(rm.X0, grid)))).T
+        return np.linspace(0, rm.T_END, n + 1), X[:, 0:2], X[:, 2:4], X[:, 6:8], 4 * n
+    return run
+
+
+def hand_written_cvodes():
+    """CVODES BDF, rtol 1e-6 / atol 1e-8, on the 10 ms output grid."""
+    x, t, xdot = casadi_ode()
+    F = ca.integrator("F", "cvodes", {"x": x, "t": t, "ode": xdot}, 0.0, rm.T_OUT[1:].tolist(),
+                      {"abstol": rm.ATOL, "reltol": rm.RTOL, "max_num_steps": 100000})
+
+    def run():
+        X = np.hstack((rm.X0[:, None], np.asarray(F(x0=rm.X0)["xf"]))).T
+        return rm.T_OUT, X[:, 0:2], X[:, 2:4], X[:, 6:8], int(F.stats().get("nfevals", 0))
+    return run
+
+
 def timed(fn, runs):
     out = fn()  # warm-up
     times = []
@@ -202,6 +273,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     built = build_engine_diagram().build()
     csys = build_control()
+    jit_dir = tempfile.TemporaryDirectory(prefix="hand-written-jit-")
+    hand = {"rk4": hand_written_rk4(jit_dir.name), "bdf": hand_written_cvodes()}
     rows = []
     for name, fn in (("monolithic numpy RHS, RK45", run_monolithic),
                      ("block functions chained by hand", lambda: run_monolithic(rm.chained_rhs)),
@@ -211,25 +284,36 @@ def main(argv=None):
                      ("compiled backend, RK4 1 ms", lambda: run_engine(built, "rk4", "compiled")),
                      ("compiled + JIT, RK4 1 ms",
                       lambda: run_engine(built, "rk4", "compiled", jit=True)),
-                     ("compiled, CVODES BDF", lambda: run_engine(built, "cvodes"))):
+                     ("compiled, CVODES BDF", lambda: run_engine(built, "cvodes")),
+                     ("hand-written CasADi, RK4 1 ms, JIT", lambda: hand["rk4"]()),
+                     ("hand-written CasADi, CVODES BDF", lambda: hand["bdf"]())):
         med, out = timed(fn, args.runs)
         rows.append((name, med, out))
+    del fn
+    hand.clear()  # CasADi deletes its jit temporaries with the function, before the folder
     base, ctl = rows[0][1], rows[2][1]
     print(f"reference loop, 10 s simulated, median of {args.runs} runs "
-          f"(numpy {np.__version__}, python-control {ct.__version__})")
-    print(f"  {'implementation':34s} {'median':>10s} {'evals':>7s} {'us/eval':>8s} "
+          f"(numpy {np.__version__}, python-control {ct.__version__}, casadi {ca.__version__})")
+    print(f"  {'implementation':36s} {'median':>10s} {'evals':>7s} {'us/eval':>8s} "
           f"{'/monolithic':>11s} {'/control':>9s}")
     for name, med, out in rows:
         per_eval = f"{med / out[4] * 1e6:8.1f}" if out[4] else f"{'-':>8s}"
-        print(f"  {name:34s} {med * 1e3:8.1f} ms {out[4] or '-':>7} {per_eval} "
-              f"{med / base:11.3f} {med / ctl:9.4f}")
+        print(f"  {name:36s} {med * 1e3:8.2f} ms {out[4] or '-':>7} {per_eval} "
+              f"{med / base:11.4f} {med / ctl:9.5f}")
     print("  (compiled rows: the first, untimed run traces and compiles; the diagram's "
-          "compiled functions are cached on it)")
+          "compiled functions are cached on it, the C library on disk)")
     ok = all([check(name, out) for name, _, out in rows])
+    t = {name: med for name, med, _ in rows}
     engine, chained = rows[3], rows[1]
-    print(f"engine / python-control (RK45): {engine[1] / ctl:.3f}  (bar: <= 0.5)")
+    print(f"engine / python-control (RK45): {engine[1] / ctl:.3f}  (goal: <= 0.5)")
     overhead = (engine[1] - chained[1]) / engine[2][4] * 1e6
     print(f"engine overhead above the bare block functions: {overhead:.1f} us per evaluation")
+    jit, hand = t["compiled + JIT, RK4 1 ms"], t["hand-written CasADi, RK4 1 ms, JIT"]
+    print(f"python-control / compiled + JIT: {ctl / jit:.0f}x  (goal: >= 200x)")
+    print(f"compiled + JIT / hand-written JIT: {jit / hand:.2f}  (goal: <= 2)")
+    bdf, hand_b = t["compiled, CVODES BDF"], t["hand-written CasADi, CVODES BDF"]
+    print(f"compiled CVODES / hand-written CVODES: {bdf / hand_b:.2f}  (goal: <= 3)")
+    jit_dir.cleanup()
     return 0 if ok else 1
 
 

@@ -1,0 +1,158 @@
+"""C code generation for the compiled backend, with an on-disk cache of the libraries.
+
+:func:`compile_functions` writes CasADi functions to one C file
+(:class:`casadi.CodeGenerator`), compiles it with the system C compiler into a
+shared library and loads every function back with :func:`casadi.external`.
+The library is stored under :func:`cache_dir`, named by a SHA-256 of the C
+source, the compiler command and the CasADi version, so the same diagram
+compiles once per machine: a later process (or a later ``simulate`` call with
+other initial states) loads the library in milliseconds.
+
+A library is found by the hash of the source it was built from, and the
+source is kept beside it (``<name>_<hash>.c``) for inspection.  The cache is
+created readable by its owner only: like any compiled-code cache (numba's,
+CasADi's own), whoever can write to it can make this process run code, so
+do not point ``ADMITTANCE_CACHE_DIR`` at a shared folder.  A library is
+compiled under a temporary name and renamed into place, so two processes
+compiling the same diagram at once, or an interrupted compile, cannot leave
+a half-written library behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from admittance.blocks.errors import AdmittanceError
+
+__all__ = ["CompileInfo", "CompilerError", "cache_dir", "compile_functions", "find_compiler"]
+
+
+class CompilerError(AdmittanceError, RuntimeError):
+    """No C compiler was found, or it failed on the generated code."""
+
+
+@dataclass(frozen=True)
+class CompileInfo:
+    """What :func:`compile_functions` did: the library, and whether it came from the cache."""
+
+    library: Path
+    cached: bool
+    seconds: float
+    source_chars: int
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are kept.
+
+    ``$ADMITTANCE_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/admittance/jit``
+    (``~/.cache/admittance/jit`` by default).  Deleting the folder is always
+    safe: libraries are rebuilt on demand.
+    """
+    env = os.environ.get("ADMITTANCE_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "admittance" / "jit"
+
+
+def find_compiler() -> list[str]:
+    """The C compiler command: ``$CC`` if set, else the first of ``cc``, ``gcc``, ``clang``.
+
+    Raises
+    ------
+    CompilerError
+        When none is on ``PATH``.
+    """
+    env = os.environ.get("CC")
+    if env:
+        return shlex.split(env)
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return [path]
+    raise CompilerError("no C compiler found (set CC, or install gcc or clang, e.g. "
+                        "'apt-get install gcc'); use jit=False to run in CasADi's "
+                        "virtual machine")
+
+
+def compile_functions(functions: Sequence[ca.Function], name: str, *,
+                      flags: Sequence[str] = ("-O2",), directory: Path | None = None
+                      ) -> tuple[dict[str, ca.Function], CompileInfo]:
+    """Compile CasADi functions to one shared library (cached) and load them.
+
+    Parameters
+    ----------
+    functions
+        The functions; their names must be distinct C identifiers.
+        Functions they call are generated once.
+    name
+        Stem of the library's file name.
+    flags
+        Compiler flags (optimization level and the like).
+    directory
+        Cache folder; default :func:`cache_dir`.
+
+    Returns
+    -------
+    dict
+        ``{function name: casadi.external(...)}``, the same signatures.
+    CompileInfo
+        The library path, whether it was found in the cache, the seconds spent
+        (generating, compiling and loading) and the size of the C source.
+
+    Raises
+    ------
+    CompilerError
+        No compiler, or the compiler failed (its message is included).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x = ca.SX.sym("x")
+    >>> f = ca.Function("square_plus_one", [x], [x * x + 1])
+    >>> try:
+    ...     fns, info = compile_functions([f], "example")
+    ... except CompilerError:          # no C compiler on this machine
+    ...     fns = {"square_plus_one": f}
+    >>> float(fns["square_plus_one"](3.0))
+    10.0
+    """
+    start = time.perf_counter()
+    gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for fn in functions:
+        gen.add(fn)
+    source = gen.dump()
+    compiler = find_compiler()
+    suffix = ".dylib" if sys.platform == "darwin" else ".so"
+    command = [*compiler, "-shared", "-fPIC", *flags]
+    key = hashlib.sha256("\0".join([ca.__version__, *command, source]).encode()).hexdigest()
+    folder = Path(directory) if directory is not None else cache_dir()
+    library = folder / f"{name}_{key[:24]}{suffix}"
+    cached = library.exists()
+    if not cached:
+        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+            src = Path(tmp) / f"{name}.c"
+            src.write_text(source)
+            out = Path(tmp) / f"{name}{suffix}"
+            proc = subprocess.run([*command, "-o", str(out), str(src)], capture_output=True,
+                                  text=True, check=False)
+            if proc.returncode != 0:
+                raise CompilerError(f"{' '.join(command)} failed on the generated code "
+                                    f"(exit {proc.returncode}): {proc.stderr.strip()[:2000]}")
+            os.replace(src, library.with_suffix(".c"))
+            os.replace(out, library)  # atomic: a reader sees no library or a whole one
+    loaded = {fn.name(): ca.external(fn.name(), str(library)) for fn in functions}
+    return loaded, CompileInfo(library, cached, time.perf_counter() - start, len(source))

@@ -1,0 +1,135 @@
+"""C code generation for the compiled backend: the on-disk cache, errors, and results.
+
+The compiled backend's JIT writes the RK4 step and its step loops to one C
+file, compiles it once per machine and loads it back.  These tests check that
+the cache is keyed by the source (same source: no compile; other source: a
+new library), that a failing or missing compiler gives a clear error and
+leaves nothing half-written, and that the compiled library integrates a
+diagram with discrete updates exactly as CasADi's virtual machine does.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from admittance.blocks import Constant, Gain, Integrator, SampledFunction, Sum
+from admittance.diagrams import Diagram, simulate
+from admittance.diagrams.codegen import (
+    CompilerError,
+    cache_dir,
+    compile_functions,
+    find_compiler,
+)
+from admittance.diagrams.compiled import BackendWarning
+
+HAVE_CC = any(shutil.which(c) for c in ("cc", "gcc", "clang"))
+needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler on this machine")
+
+
+@pytest.fixture
+def private_cache(tmp_path, monkeypatch):
+    folder = tmp_path / "jit-cache"
+    monkeypatch.setenv("ADMITTANCE_CACHE_DIR", str(folder))
+    return folder
+
+
+def _square_plus(c: float) -> ca.Function:
+    x = ca.SX.sym("x")
+    return ca.Function("square_plus", [x], [x * x + c])
+
+
+@needs_cc
+def test_the_library_is_compiled_once_per_source(private_cache):
+    fns, first = compile_functions([_square_plus(1.0)], "t")
+    assert float(fns["square_plus"](3.0)) == 10.0
+    assert not first.cached and first.library.parent == private_cache
+    again, second = compile_functions([_square_plus(1.0)], "t")
+    assert second.cached and second.library == first.library
+    assert float(again["square_plus"](3.0)) == 10.0
+    other, third = compile_functions([_square_plus(2.0)], "t")  # another source
+    assert not third.cached and third.library != first.library
+    assert float(other["square_plus"](3.0)) == 11.0
+    # the libraries and their sources, no build folders left behind, owner-only folder
+    names = sorted(p.name for p in private_cache.iterdir())
+    assert len(names) == 4 and all(n.endswith((".c", ".so", ".dylib")) for n in names)
+    assert stat.S_IMODE(private_cache.stat().st_mode) & 0o077 == 0
+    print(f"compile {first.seconds:.2f} s, from the cache {second.seconds * 1e3:.1f} ms")
+
+
+def test_a_failing_compiler_is_reported_and_leaves_nothing(private_cache, tmp_path,
+                                                           monkeypatch):
+    fake = tmp_path / "badcc"
+    fake.write_text("#!/bin/sh\necho 'badcc: error: out of cheese' >&2\nexit 3\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))
+    with pytest.raises(CompilerError, match="exit 3.*out of cheese"):
+        compile_functions([_square_plus(1.0)], "t")
+    assert list(private_cache.iterdir()) == []
+
+
+def test_no_compiler_gives_a_clear_error_and_the_vm_runs(monkeypatch, private_cache):
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", "")
+    with pytest.raises(CompilerError, match="no C compiler found"):
+        find_compiler()
+    d = _sampled_loop()
+    with pytest.warns(BackendWarning, match="no C compiler found.*virtual machine"):
+        res = simulate(d, 1.0, dt=1e-3, backend="compiled", jit=True)
+    assert res.meta["backend"] == "compiled" and "library" not in res.meta
+    ref = simulate(d, 1.0, dt=1e-3, backend="compiled")
+    assert np.array_equal(res["plant.y"], ref["plant.y"])
+
+
+def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("ADMITTANCE_CACHE_DIR", str(tmp_path / "a"))
+    assert cache_dir() == tmp_path / "a"
+    monkeypatch.delenv("ADMITTANCE_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == tmp_path / "xdg" / "admittance" / "jit"
+
+
+def _sampled_loop() -> Diagram:
+    """A first-order plant under a sampled integral controller (discrete state)."""
+    d = Diagram("sampled_loop")
+    ref = Constant(1.0, name="ref")
+    err = Sum("+-", name="err")
+    plant_in = Gain(2.0, name="k")
+    plant = Integrator(name="plant")
+    fb = Gain(0.5, name="leak")
+    ctrl = SampledFunction(lambda t, e: 3.0 * e, {"e": ()}, (), period=0.01, name="ctrl")
+    total = Sum("+-", name="total")
+    d.add(ref, err, plant_in, plant, fb, ctrl, total)
+    d.connect(ref.outputs.y, err.inputs.u0)
+    d.connect(plant.outputs.y, err.inputs.u1)
+    d.connect(err.outputs.y, ctrl.inputs.e)
+    d.connect(ctrl.outputs.y, plant_in.inputs.u)
+    d.connect(plant_in.outputs.y, total.inputs.u0)
+    d.connect(plant.outputs.y, fb.inputs.u)
+    d.connect(fb.outputs.y, total.inputs.u1)
+    d.connect(total.outputs.y, plant.inputs.u)
+    return d
+
+
+@needs_cc
+def test_the_compiled_library_integrates_like_the_virtual_machine(private_cache):
+    d = _sampled_loop().build()
+    vm = simulate(d, 2.0, dt=1e-3, backend="compiled")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no fallback allowed here
+        jit = simulate(d, 2.0, dt=1e-3, backend="compiled", jit=True)
+    assert jit.meta["library_cached"] is False and os.path.exists(jit.meta["library"])
+    for key in vm:
+        np.testing.assert_allclose(jit[key], vm[key], rtol=1e-12, atol=1e-13)
+    num = simulate(d, 2.0, dt=1e-3)
+    np.testing.assert_allclose(jit["plant.y"], num["plant.y"], rtol=1e-12, atol=1e-13)
+    # a new built diagram (as in a new process) finds the library on disk
+    again = simulate(_sampled_loop(), 2.0, dt=1e-3, backend="compiled", jit=True)
+    assert again.meta["library_cached"] is True
+    assert again.meta["library"] == jit.meta["library"]
