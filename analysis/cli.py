@@ -1,6 +1,6 @@
 """The ``admittance`` command.
 
-``admittance reproduce [--scenario FILE] [--out DIR] [--quick]``
+``admittance reproduce [--scenario FILE] [--out DIR] [--quick] [--backend B] [--jit]``
     Reproduce the paper's Section IV on a scenario (default: the paper's
     own; see :mod:`admittance.analysis.reproduce`): the admittance adaptation
     for every ``cost.Q``, trajectory tracking and the torque observer.  It
@@ -8,7 +8,10 @@
     PNG per figure and ``report.html`` into DIR (default
     ``paper-reproduction``), all at once: a failed run leaves no report and
     says which study failed.  ``--quick`` shortens the runs (a first look;
-    the tests use it).
+    the tests use it).  ``--backend compiled`` traces every simulated
+    diagram into CasADi, ``--jit`` also compiles it to C (cached on disk:
+    the first run on a machine compiles, about 20 s per diagram); both
+    override the scenario's ``solver.backend`` and ``solver.jit``.
 
 ``admittance analyze [--scenario FILE] [--json OUT]``
     Print the ARE comparison (Algorithm 1 on the environment alone against
@@ -134,6 +137,20 @@ def _load(path: str | None) -> Any:
         return None
 
 
+def _with_backend(scenario: Any, backend: str | None, jit: bool) -> Any:
+    """The scenario with ``solver.backend`` / ``solver.jit`` from the command line."""
+    from .scenario import ScenarioError, parse_scenario
+
+    data = scenario.as_dict()
+    data["solver"]["backend"] = "compiled" if jit else backend or data["solver"]["backend"]
+    data["solver"]["jit"] = bool(jit)
+    try:
+        return parse_scenario(data, source=scenario.source)
+    except ScenarioError as exc:
+        print(f"admittance reproduce: {exc}", file=sys.stderr)
+        return None
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from admittance.blocks import __version__
 
@@ -144,6 +161,10 @@ def _reproduce(args: argparse.Namespace) -> int:
         return 2
     if args.quick:
         scenario = quick_scenario(scenario)
+    if args.backend is not None or args.jit:
+        scenario = _with_backend(scenario, args.backend, args.jit)
+        if scenario is None:
+            return 2
     print(f"admittance {__version__}: reproducing Yang et al. 2018, Section IV, on "
           f"{scenario.source} -> {args.out}", flush=True)
     start = time.perf_counter()
@@ -213,6 +234,10 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--scenario", default=None, help="scenario TOML file (default: the paper's)")
     rp.add_argument("--out", default="paper-reproduction", help="output folder")
     rp.add_argument("--quick", action="store_true", help="shortened runs (a first look)")
+    rp.add_argument("--backend", choices=("numeric", "compiled"), default=None,
+                    help="simulation backend (overrides the scenario's solver.backend)")
+    rp.add_argument("--jit", action="store_true",
+                    help="compiled backend compiled to C (implies --backend compiled)")
     rp.set_defaults(run=_reproduce)
     an = sub.add_parser("analyze", help="ARE comparison and stability report of a scenario")
     an.add_argument("--scenario", default=None, help="scenario TOML file (default: the paper's)")

@@ -114,7 +114,8 @@ def _simulate(scenario: Scenario, diagram: Diagram, t_final: float) -> Simulatio
     sv = scenario["solver"]
     return simulate(diagram, t_final, solver=sv["method"], dt=sv["dt"],
                     log_every=sv["log_every"], log_dt=sv["dt"] * sv["log_every"]
-                    if sv["method"] == "adaptive" else None)
+                    if sv["method"] == "adaptive" else None, backend=sv["backend"],
+                    jit=sv["jit"])
 
 
 # -- the learning study -------------------------------------------------------------------

@@ -223,6 +223,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "dt": Key(1e-3, _number(0.0, 0.1, strict_lo=True), "RK4 step [s]"),
         "log_every": Key(10, _number(1, integer=True),
                          "log every log_every-th step (RK4) of the reproduction runs"),
+        "backend": Key("numeric", _choice("numeric", "compiled"),
+                       "'numeric' (blocks called with numpy) or 'compiled' (the diagram "
+                       "traced into CasADi; RK4 only); the results agree to ~1e-11"),
+        "jit": Key(False, _boolean,
+                   "with the compiled backend, compile to C (needs a C compiler; the "
+                   "library is cached on disk, so only the first run compiles)"),
     },
     "durations": {
         "tracking": Key(20.0, _number(0.0, strict_lo=True), "tracking study length [s]"),
@@ -330,6 +336,9 @@ def _check_consistency(v: dict[str, dict[str, Any]]) -> None:
                                 f"joint {j + 1} of the environment: under u = -K0 xi its "
                                 f"eigenvalue is (K1 - G_E) / C_E = {(K1 - g) / c:.6g} >= 0; "
                                 f"K1 must be < G_E = {g}")
+    if v["solver"]["backend"] == "compiled" and v["solver"]["method"] != "rk4":
+        raise ScenarioError("solver.backend", "'compiled' integrates with RK4: set "
+                            "solver.method = 'rk4' or solver.backend = 'numeric'")
     if v["solver"]["method"] == "rk4" and v["observer"]["bandwidth"] * v["solver"]["dt"] > 1:
         raise ScenarioError("observer.bandwidth", f"w_o = {v['observer']['bandwidth']} with "
                             f"solver.dt = {v['solver']['dt']}: w_o * dt = "

@@ -28,7 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,7 +36,8 @@ import casadi as ca
 
 from admittance.blocks.errors import AdmittanceError
 
-__all__ = ["CompileInfo", "CompilerError", "cache_dir", "compile_functions", "find_compiler"]
+__all__ = ["CompileInfo", "CompilerError", "cache_dir", "cached_library", "compile_functions",
+           "find_compiler", "generate_source"]
 
 
 class CompilerError(AdmittanceError, RuntimeError):
@@ -50,7 +51,7 @@ class CompileInfo:
     library: Path
     cached: bool
     seconds: float
-    source_chars: int
+    source_chars: int  # 0 when the library came from the cache unread
 
 
 def cache_dir() -> Path:
@@ -87,8 +88,54 @@ def find_compiler() -> list[str]:
                         "virtual machine")
 
 
+def generate_source(functions: Sequence[ca.Function], name: str) -> str:
+    """One C file defining ``functions`` (and, once, every function they call)."""
+    gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for fn in functions:
+        gen.add(fn)
+    return gen.dump()
+
+
+def cached_library(key: str, source: Callable[[], str], name: str, *,
+                   flags: Sequence[str] = ("-O1",), directory: Path | None = None
+                   ) -> CompileInfo:
+    """The shared library for ``key``, compiled from ``source()`` if the cache lacks it.
+
+    ``key`` must determine the source (the source itself, or what it is
+    generated from deterministically); it is hashed with the compiler
+    command and the CasADi version.  ``source`` is called only on a miss,
+    so a hit costs neither code generation nor the graphs it needs.
+    """
+    start = time.perf_counter()
+    compiler = find_compiler()
+    suffix = ".dylib" if sys.platform == "darwin" else ".so"
+    # CasADi writes "casadi_copy(0, 0, 0+ i*0)" for an empty argument inside
+    # a loop, an integer where a pointer is expected: a warning in gcc < 14,
+    # an error in gcc >= 14 unless this diagnostic is switched off.
+    command = [*compiler, "-shared", "-fPIC", "-Wno-int-conversion", *flags]
+    digest = hashlib.sha256("\0".join([ca.__version__, *command, key]).encode()).hexdigest()
+    folder = Path(directory) if directory is not None else cache_dir()
+    library = folder / f"{name}_{digest[:24]}{suffix}"
+    if library.exists():
+        return CompileInfo(library, True, time.perf_counter() - start, 0)
+    text = source()
+    folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+    with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+        src = Path(tmp) / f"{name}.c"
+        src.write_text(text)
+        out = Path(tmp) / f"{name}{suffix}"
+        proc = subprocess.run([*command, "-o", str(out), str(src)], capture_output=True,
+                              text=True, check=False)
+        if proc.returncode != 0:
+            raise CompilerError(f"{' '.join(command)} failed on the generated code "
+                                f"(exit {proc.returncode}): {proc.stderr.strip()[:2000]}")
+        os.replace(src, library.with_suffix(".c"))
+        os.replace(out, library)  # atomic: a reader sees no library or a whole one
+    return CompileInfo(library, False, time.perf_counter() - start, len(text))
+
+
 def compile_functions(functions: Sequence[ca.Function], name: str, *,
-                      flags: Sequence[str] = ("-O2",), directory: Path | None = None
+                      flags: Sequence[str] = ("-O1",), directory: Path | None = None
                       ) -> tuple[dict[str, ca.Function], CompileInfo]:
     """Compile CasADi functions to one shared library (cached) and load them.
 
@@ -130,29 +177,8 @@ def compile_functions(functions: Sequence[ca.Function], name: str, *,
     10.0
     """
     start = time.perf_counter()
-    gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    for fn in functions:
-        gen.add(fn)
-    source = gen.dump()
-    compiler = find_compiler()
-    suffix = ".dylib" if sys.platform == "darwin" else ".so"
-    command = [*compiler, "-shared", "-fPIC", *flags]
-    key = hashlib.sha256("\0".join([ca.__version__, *command, source]).encode()).hexdigest()
-    folder = Path(directory) if directory is not None else cache_dir()
-    library = folder / f"{name}_{key[:24]}{suffix}"
-    cached = library.exists()
-    if not cached:
-        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
-            src = Path(tmp) / f"{name}.c"
-            src.write_text(source)
-            out = Path(tmp) / f"{name}{suffix}"
-            proc = subprocess.run([*command, "-o", str(out), str(src)], capture_output=True,
-                                  text=True, check=False)
-            if proc.returncode != 0:
-                raise CompilerError(f"{' '.join(command)} failed on the generated code "
-                                    f"(exit {proc.returncode}): {proc.stderr.strip()[:2000]}")
-            os.replace(src, library.with_suffix(".c"))
-            os.replace(out, library)  # atomic: a reader sees no library or a whole one
-    loaded = {fn.name(): ca.external(fn.name(), str(library)) for fn in functions}
-    return loaded, CompileInfo(library, cached, time.perf_counter() - start, len(source))
+    text = generate_source(functions, name)
+    info = cached_library(text, lambda: text, name, flags=flags, directory=directory)
+    loaded = {fn.name(): ca.external(fn.name(), str(info.library)) for fn in functions}
+    return loaded, CompileInfo(info.library, info.cached, time.perf_counter() - start,
+                               len(text))

@@ -34,7 +34,7 @@ from admittance.blocks.evaluate import call_output, output_tuple
 from admittance.blocks.namespaces import casadi_xp, to_casadi
 
 from .build import BuiltDiagram
-from .codegen import CompileInfo, CompilerError, compile_functions
+from .codegen import CompileInfo, CompilerError, cached_library, generate_source
 from .engine import Engine
 
 __all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError"]
@@ -52,12 +52,6 @@ class UntraceableBlockError(AdmittanceError, TypeError):
 
 class BackendWarning(UserWarning):
     """The compiled backend fell back to the numeric one (the message says why)."""
-
-
-def _c_name(name: str) -> str:
-    """``name`` with every character that is not a C identifier's replaced by ``_``."""
-    kept = (ch if (ch.isascii() and ch.isalnum()) or ch == "_" else "_" for ch in name)
-    return "".join(kept) or "diagram"
 
 
 def _view(sym: Any, shape: tuple[int, ...]) -> Any:
@@ -100,7 +94,9 @@ class CompiledDiagram:
         Raises :class:`~admittance.diagrams.codegen.CompilerError` without a
         compiler.
     jit_flags
-        The compiler's flags (default ``-O2``).
+        The compiler's flags.  Default ``-O1``: on the Fig. 2 diagram (a
+        730 kB C file) gcc takes 1.6 / 11 / 16 s at -O0 / -O1 / -O2 and the
+        step runs in 29 / 15 / 14 us.
     graph
         ``"SX"`` (scalar expression graph, the default: fastest for small
         blocks) or ``"MX"`` (matrix graph: keeps CasADi functions such as the
@@ -114,7 +110,7 @@ class CompiledDiagram:
 
     def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False,
                  symbolic: tuple[str, ...] = (), graph: str = "SX",
-                 jit_flags: tuple[str, ...] = ("-O2",)):
+                 jit_flags: tuple[str, ...] = ("-O1",)):
         if graph not in ("SX", "MX"):
             raise ValueError(f"graph must be 'SX' or 'MX', got {graph!r}")
         self.S = ca.SX if graph == "SX" else ca.MX
@@ -213,7 +209,18 @@ class CompiledDiagram:
         self._integrators: dict[tuple, ca.Function] = {}
         self._output_maps: dict[int, _Call] = {}
         self._integrator_calls: dict[tuple, _Call] = {}
-        # one RK4 step from (t_k, x_k); logs the outputs at the step's start
+        self.compile_info: CompileInfo | None = None
+        self._chunk_functions: dict[int, ca.Function] = {}
+        if jit:
+            self._load_library(jit_flags)
+        else:
+            self.step = self._rk4_step()
+        self.p_value = np.concatenate(
+            [np.ravel(eng.params[built.leaf(k.rpartition(".")[0]).index][k.rpartition(".")[2]])
+             for k in self.symbolic]) if self.symbolic else np.zeros(0)
+
+    def _rk4_step(self) -> ca.Function:
+        """One RK4 step from ``(t_k, x_k)``, with the outputs at the step's start."""
         h = self.S.sym("h")
         f, xdu, pp = self.rhs, self.xdu, self.p
         k1 = f(self.t, self.x, xdu, pp)
@@ -221,21 +228,29 @@ class CompiledDiagram:
         k3 = f(self.t + h / 2, self.x + h / 2 * k2, xdu, pp)
         k4 = f(self.t + h, self.x + h * k3, xdu, pp)
         x_next = self.x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.step = ca.Function("rk4_step", [self.x, self.t, h, xdu, pp],
-                                [x_next, self.outputs(self.t, self.x, xdu, pp)], opts)
-        self.compile_info: CompileInfo | None = None
-        self._chunk_functions: dict[int, ca.Function] = {}
-        if jit:
-            # The step and one mapaccum per chunk length in one C library: the
-            # loops over steps run in C, and the library is cached on disk.
-            chunks = [self._loop(n) for n in self.CHUNKS if n > 1]
-            loaded, self.compile_info = compile_functions(
-                [self.step, *chunks], f"diagram_{_c_name(built.name)}", flags=jit_flags)
-            self.step = loaded["rk4_step"]
-            self._chunk_functions = {n: loaded[f"rk4_{n}"] for n in self.CHUNKS if n > 1}
-        self.p_value = np.concatenate(
-            [np.ravel(eng.params[built.leaf(k.rpartition(".")[0]).index][k.rpartition(".")[2]])
-             for k in self.symbolic]) if self.symbolic else np.zeros(0)
+        opts = {"cse": True} if self.S is ca.SX else {}
+        return ca.Function("rk4_step", [self.x, self.t, h, xdu, pp],
+                           [x_next, self.outputs(self.t, self.x, xdu, pp)], opts)
+
+    def _load_library(self, flags: tuple[str, ...]) -> None:
+        """The step and one loop per chunk length from one C library (cached on disk).
+
+        The cache key is the traced ``rhs`` and ``outputs`` (serialized), from
+        which the step and the loops are generated deterministically: a hit
+        skips building them, which costs more than the tracing itself.
+        """
+        key = "\0".join(["rk4-segments-1", repr(self.CHUNKS), self.rhs.serialize(),
+                         self.outputs.serialize()])
+
+        def source() -> str:
+            self.step = self._rk4_step()
+            return generate_source([self.step, *(self._loop(n) for n in self.CHUNKS
+                                                 if n > 1)], "admittance_rk4")
+
+        self.compile_info = cached_library(key, source, "admittance_rk4", flags=flags)
+        lib = str(self.compile_info.library)
+        self.step = ca.external("rk4_step", lib)
+        self._chunk_functions = {n: ca.external(f"rk4_{n}", lib) for n in self.CHUNKS if n > 1}
 
     def _used_discrete(self, dx: Any, y: Any) -> tuple[Any, Any]:
         """Replace the discrete-state inputs by the entries the functions read.
