@@ -143,6 +143,28 @@ class RBFLayer:
         self._centres.flags.writeable = False
         self._widths.flags.writeable = False
         self._inv.flags.writeable = False
+        self._factors = self._product_structure()
+
+    def _product_structure(self) -> tuple[list[np.ndarray], list[list[int]]] | None:
+        """Per dimension, the distinct (centre, 1/width) pairs and each centre's pair.
+
+        ``exp(-sum_d a_d) = prod_d exp(-a_d)``: on a grid the factors repeat,
+        so CasADi evaluates one exponential per grid line (14 for a 7 x 7
+        grid instead of 49) and one product per centre.  ``None`` when that
+        would not save exponentials (scattered centres, one dimension).
+        """
+        n_c, m = self._centres.shape
+        if m == 1:
+            return None
+        pairs, index = [], []
+        for d in range(m):
+            key = np.stack([self._centres[:, d], self._inv[:, d]], axis=1)
+            unique, where = np.unique(key, axis=0, return_inverse=True)
+            pairs.append(unique)
+            index.append(where.reshape(-1).tolist())
+        if sum(len(p) for p in pairs) >= n_c:
+            return None
+        return pairs, index
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -273,6 +295,13 @@ class RBFLayer:
         if theta.shape != (m, 1):
             raise ValueError(f"theta has shape {theta.shape}; expected a CasADi column "
                              f"({m}, 1)")
+        if self._factors is not None:
+            z = None
+            for dim, (pairs, where) in enumerate(zip(*self._factors)):
+                a = (theta[dim] - ca.DM(pairs[:, 0])) * ca.DM(pairs[:, 1])
+                factor = ca.exp(-(a * a))[where]
+                z = factor if z is None else z * factor
+            return z
         d = (ca.repmat(theta.T, n_c, 1) - ca.DM(self._centres)) * ca.DM(self._inv)
         return ca.exp(-ca.sum2(d * d))
 

@@ -306,10 +306,13 @@ class RBFController(Continuous):
             return ca.reshape(matrix.T, -1, 1)
 
         if derivative:
-            dm = flat(flat(s @ vd.T) @ zq.T) + p.sigma_M * x[:a]
-            dc = flat(flat(s @ v.T) @ zc.T) + p.sigma_C * x[a:b]
-            dg = flat(s @ zq.T) + p.sigma_G * x[b:]
-            return ca.vertcat(-p.gamma_M * dm, -p.gamma_C * dc, -p.gamma_G * dg)
+            # -gamma (Z a^T + sigma W), with -gamma folded into the short vector a
+            # and into one coefficient of W: three operations per weight, not four
+            am, ac, ag = -p.gamma_M * flat(s @ vd.T), -p.gamma_C * flat(s @ v.T), -p.gamma_G * s
+            dm = flat(am @ zq.T) - (p.gamma_M * p.sigma_M) * x[:a]
+            dc = flat(ac @ zc.T) - (p.gamma_C * p.sigma_C) * x[a:b]
+            dg = flat(ag @ zq.T) - (p.gamma_G * p.sigma_G) * x[b:]
+            return ca.vertcat(dm, dc, dg)
         M = rows(rows(x[:a], n * n, nq) @ zq, n, n)
         C = rows(rows(x[a:b], n * n, nc) @ zc, n, n)
         G = rows(x[b:], n, nq) @ zq

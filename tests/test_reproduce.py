@@ -62,6 +62,24 @@ def test_results_json_meets_the_block_issues_numbers(default_run, capsys):
     assert max(res["observer"]["rms_error_after_0.1s"]) < 0.2 * max(res["observer"]["rms_error"])
 
 
+def test_the_compiled_backend_reproduces_the_numeric_numbers(default_run, tmp_path, capsys):
+    out = tmp_path / "compiled"
+    assert main(["reproduce", "--quick", "--backend", "compiled", "--out", str(out)]) == 0
+    comp = json.loads((out / "results.json").read_text())
+    num = json.loads((default_run / "results.json").read_text())
+    assert comp["meta"]["solver"]["backend"] == "compiled"
+    assert num["meta"]["solver"]["backend"] == "numeric"
+    for a, b in zip(comp["learning"], num["learning"]):
+        np.testing.assert_allclose(a["adp"]["K"], b["adp"]["K"], rtol=0, atol=1e-9)
+        assert a["adp"]["K_error"] < 1e-6
+    np.testing.assert_allclose(comp["tracking"]["max_error_last_5s"],
+                               num["tracking"]["max_error_last_5s"], rtol=1e-8)
+    np.testing.assert_allclose(comp["observer"]["rms_error"], num["observer"]["rms_error"],
+                               rtol=1e-8)
+    print(f"compiled vs numeric wall: {comp['meta']['wall_time']:.1f} s vs "
+          f"{num['meta']['wall_time']:.1f} s (quick scenario)")
+
+
 def test_report_has_every_figure_and_the_papers_numbers(default_run):
     names = sorted(p.name for p in default_run.iterdir())
     for k in range(6, 23):

@@ -43,6 +43,10 @@ def test_file_round_trip(tmp_path):
     ({"cost": {"R": "1"}}, "cost.R", "must be a number"),
     ({"cost": {"R": True}}, "cost.R", "must be a number"),
     ({"solver": {"method": "euler"}}, "solver.method", "one of"),
+    ({"solver": {"backend": "gpu"}}, "solver.backend", "one of"),
+    ({"solver": {"backend": "compiled", "method": "adaptive"}}, "solver.backend",
+     "integrates with RK4"),
+    ({"solver": {"jit": 1}}, "solver.jit", "true or false"),
     ({"robot": {"masses": [2.0, 0.0]}}, "robot.masses[1]", "> 0"),
 ])
 def test_invalid_scenarios_name_the_key(data, key, words):

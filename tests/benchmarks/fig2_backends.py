@@ -24,7 +24,8 @@ from admittance.diagrams.fig2 import fig2_diagram
 def main(argv=None):
     warnings.filterwarnings("ignore", category=FutureWarning, module="casadi")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--t-final", type=float, default=10.0)
+    ap.add_argument("--t-final", type=float, default=12.0,
+                    help="simulated time [s]; 12 s is the reproduction's learning run")
     ap.add_argument("--jit", action="store_true", help="also time the JIT-compiled backend")
     args = ap.parse_args(argv)
     built = fig2_diagram(None, 1.0).build()

@@ -1,6 +1,6 @@
 """How the engine scales: RBF centres (16 to 1024) and arm links (2, 3, 6).
 
-Run ``python tests/benchmarks/scaling.py [--t-final T]``.  Each row times the
+Run ``python tests/benchmarks/scaling.py [--t-final T] [--jit]``.  Each row times the
 same diagram with the numeric backend and the compiled backend (RK4 at
 1 ms, after one untimed run of the same length that traces the diagram and
 builds its segment functions), and prints the wall
@@ -47,36 +47,45 @@ def arm_diagram(n: int) -> Diagram:
     return d
 
 
-def timed(built, t_final, backend):
-    simulate(built, t_final, backend=backend, log_every=10)  # warm-up: trace, build segments
+def timed(built, t_final, backend, jit=False):
     t0 = time.perf_counter()
-    res = simulate(built, t_final, backend=backend, log_every=10)
-    return time.perf_counter() - t0, res
+    simulate(built, t_final, backend=backend, log_every=10, jit=jit)  # warm-up: trace, compile
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = simulate(built, t_final, backend=backend, log_every=10, jit=jit)
+    return time.perf_counter() - t0, res, first
 
 
-def row(label, diagram, t_final):
+def row(label, diagram, t_final, jit):
     built = diagram.build()
-    num, a = timed(built, t_final, "numeric")
-    comp, b = timed(built, t_final, "compiled")
+    num, a, _ = timed(built, t_final, "numeric")
+    comp, b, _ = timed(built, t_final, "compiled")
     diff = max(float(np.max(np.abs(a[k] - b[k]))) for k in ("robot.q", "robot.qd"))
-    print(f"  {label:28s} numeric {num / t_final * 1e3:8.1f} ms/s   compiled "
-          f"{comp / t_final * 1e3:7.1f} ms/s   ratio {num / comp:6.1f}   "
-          f"backend {b.meta['backend']:8s}  |dq| {diff:.0e}")
+    line = (f"  {label:24s} numeric {num / t_final * 1e3:8.1f} ms/s   compiled "
+            f"{comp / t_final * 1e3:7.1f} ms/s ({num / comp:5.1f}x)")
+    if jit:
+        fast, c, first = timed(built, t_final, "compiled", jit=True)
+        diff = max(diff, *(float(np.max(np.abs(a[k] - c[k]))) for k in ("robot.q", "robot.qd")))
+        line += (f"   + JIT {fast / t_final * 1e3:7.1f} ms/s ({num / fast:5.1f}x, first run "
+                 f"{first:.1f} s)")
+    print(f"{line}   |dq| {diff:.0e}", flush=True)
 
 
 def main(argv=None):
     warnings.filterwarnings("ignore", category=FutureWarning, module="casadi")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-final", type=float, default=1.0)
+    ap.add_argument("--jit", action="store_true", help="also time the compiled backend "
+                    "compiled to C (the first run's time includes compiling, unless cached)")
     args = ap.parse_args(argv)
     print(f"wall time per simulated second, RK4 1 ms, {args.t_final:g} s runs")
     print(" RBF centres over q (x 25 over qd):")
     for per_joint in (4, 8, 16, 32):
         row(f"{per_joint}x{per_joint} = {per_joint**2} centres", rbf_diagram(per_joint),
-            args.t_final)
+            args.t_final, args.jit)
     print(" arm links (PD + gravity):")
     for n in (2, 3, 6):
-        row(f"{n} links", arm_diagram(n), args.t_final)
+        row(f"{n} links", arm_diagram(n), args.t_final, args.jit)
     return 0
 
 
