@@ -106,6 +106,16 @@ class CompiledDiagram:
         constants: they become the last input ``p`` of ``rhs``, ``outputs``
         and ``step`` (stacked row-major, in the order given), which is how a
         batch of copies with different parameters runs in one call.
+
+    Notes
+    -----
+    The segment functions evaluate on buffers owned by this object, so one
+    compiled diagram must not run two simulations at once from different
+    threads (use processes, as :func:`~admittance.analysis.sweep.run_sweep`
+    does).  With ``jit`` the parameter values are constants of the C code:
+    every distinct override compiles its own library, so sweep parameters
+    with :func:`~admittance.diagrams.simulate_batch` (symbolic parameters)
+    or in CasADi's virtual machine rather than with ``jit``.
     """
 
     def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False,

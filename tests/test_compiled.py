@@ -208,3 +208,25 @@ def test_the_fig2_diagram_traces_and_agrees_with_numpy():
     worst = max(float(np.max(np.abs(a[k] - b[k]))) for k in a)
     print(f"Fig. 2, 0.6 s, numeric vs compiled: {worst:.1e}")
     assert worst < 1e-9
+    # the learner's data sums never reach the continuous part: only the
+    # policy gain (8 numbers) and the learned flag are passed to each segment
+    compiled = built.__dict__["_compiled"][False]
+    total = sum(v.size for v in compiled.engine.xd)
+    assert total > 2000 and len(compiled.xd_used) == 9
+    # the numeric blocks agree that the other entries do not matter: with every
+    # unused entry changed, the numeric outputs and derivative still equal the
+    # traced ones, which do not see them (verify raises if any value differs)
+    eng = compiled.engine
+    saved = [v.copy() for v in eng.xd]
+    try:
+        flat = np.concatenate([np.ravel(v) for v in eng.xd])
+        unused = np.setdiff1d(np.arange(total), compiled.xd_used)
+        flat[unused] += np.random.default_rng(0).normal(size=unused.size)
+        assert len(saved) == 1  # one hybrid block (the learner) in Fig. 2
+        eng.xd = [flat.reshape(saved[0].shape)]
+        x = np.zeros(eng.nx)  # the logged state at t = 0.3 s
+        for name, sl in eng.state_slices.items():
+            x[sl] = np.ravel(b.states[name][int(np.argmin(np.abs(b.t - 0.3)))])
+        compiled.verify(0.3, x)
+    finally:
+        eng.xd = saved
