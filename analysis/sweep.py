@@ -71,8 +71,8 @@ def apply_overrides(point: Mapping[str, Any], base: Scenario | None = None) -> S
 def example_tracking_task(point: Mapping[str, Any]) -> dict[str, Any]:
     """Run the example diagram on a point's scenario; returns tracking numbers.
 
-    Uses ``environment.*``, ``robot.q0``, ``solver.dt`` and
-    ``durations.tracking``.  A module-level function, so worker processes
+    Uses ``environment.*``, ``robot.q0``, ``solver.dt``, ``solver.backend``,
+    ``solver.jit`` and ``durations.tracking``.  A module-level function, so worker processes
     and Dask workers can import it.
     """
     import numpy as np
@@ -86,7 +86,8 @@ def example_tracking_task(point: Mapping[str, Any]) -> dict[str, Any]:
     d = arm_in_contact(damping=env["damping"], stiffness=env["stiffness"],
                        q0=tuple(s.get("robot.q0")), rest=tuple(env["rest"]))
     t_end = s.get("durations.tracking")
-    res = simulate(d, t_end, dt=s.get("solver.dt"), log_every=10)
+    res = simulate(d, t_end, dt=s.get("solver.dt"), log_every=10,
+                   backend=s.get("solver.backend"), jit=s.get("solver.jit"))
     last = res.t >= t_end - min(5.0, t_end / 2)
     err = np.max(np.abs(res["scope.q"][last] - res["scope.q_d"][last]), axis=0)
     return {"max_error_last": err.tolist(), "peak_torque": float(np.max(np.abs(res["scope.tau"]))),

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from admittance.analysis.scenario import ScenarioError
@@ -70,3 +71,12 @@ def test_sweep_on_a_local_dask_cluster(tmp_path):
                       progress=None)
     for pid, rec in res.results.items():
         assert rec["result"] == local.results[pid]["result"]
+
+
+def test_a_point_can_choose_the_compiled_backend():
+    point = {"environment.stiffness": 2.0, "durations.tracking": 0.3, "solver.dt": 0.002}
+    numeric = example_tracking_task(point)
+    compiled = example_tracking_task({**point, "solver.backend": "compiled"})
+    for key in ("max_error_last", "final_tau_ext"):
+        np.testing.assert_allclose(compiled[key], numeric[key], rtol=1e-9, atol=1e-12)
+    assert compiled["peak_torque"] == pytest.approx(numeric["peak_torque"], rel=1e-9)
