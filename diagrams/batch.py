@@ -36,6 +36,7 @@ def simulate_batch(
     dt: float = 1e-3,
     log_every: int = 1,
     backend: str = "compiled",
+    jit: bool = False,
 ) -> list[SimulationResult]:
     """Simulate copies of a diagram with RK4; one result per copy.
 
@@ -55,6 +56,11 @@ def simulate_batch(
     backend
         ``"compiled"`` (one vectorized call when the diagram has no discrete
         state) or ``"numeric"`` (copies one after the other).
+    jit
+        Compiled backend: run the step loops compiled to C (see
+        :func:`simulate`).  The overridden parameters are inputs of the C
+        code, not constants, so one library serves every batch of the same
+        diagram and keys, whatever the values.
 
     Examples
     --------
@@ -85,17 +91,31 @@ def simulate_batch(
     has_discrete = any(leaf.block.category in ("discrete", "hybrid") for leaf in built.leaves)
     if backend == "numeric" or has_discrete:
         return [simulate(built, t_final, dt=dt, log_every=log_every, params=p,
-                         initial_state=x0, backend=backend)
+                         initial_state=x0, backend=backend, jit=jit and backend == "compiled")
                 for p, x0 in zip(params, initial_states)]
-    return _vectorized(built, t_final, keys, params, initial_states, dt, int(log_every))
+    return _vectorized(built, t_final, keys, params, initial_states, dt, int(log_every), jit)
+
+
+def _compiled(built: BuiltDiagram, keys: tuple[str, ...], jit: bool) -> Any:
+    """The diagram traced with ``keys`` symbolic; in C when ``jit`` and a compiler exist."""
+    import warnings
+
+    from .codegen import CompilerError
+    from .compiled import BackendWarning, CompiledDiagram
+
+    try:
+        return CompiledDiagram(built, symbolic=keys, jit=jit)
+    except CompilerError as exc:
+        warnings.warn(f"{exc}; the batch runs in CasADi's virtual machine", BackendWarning,
+                      stacklevel=4)
+        return CompiledDiagram(built, symbolic=keys)
 
 
 def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], params: list,
-                initial_states: list, dt: float, log_every: int) -> list[SimulationResult]:
-    from .compiled import CompiledDiagram
-
+                initial_states: list, dt: float, log_every: int, jit: bool
+                ) -> list[SimulationResult]:
     start = _time.perf_counter()
-    cd = CompiledDiagram(built, symbolic=keys)
+    cd = _compiled(built, keys, jit)
     compile_time = _time.perf_counter() - start
     B = len(params)
     P, X0 = [], []
@@ -118,10 +138,10 @@ def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], para
     for size in cd.CHUNKS:
         if n - done < size:
             continue
-        fn = cd.step.mapaccum(f"rk4_{size}", size).map(B)
+        fn = cd.segment_function(size).map(B)
         while n - done >= size:
             t_chunk = np.tile(times[done:done + size], B).reshape(1, -1)
-            xs, ys = fn(x, t_chunk, h, np.zeros((0, 1)), np.repeat(P, size, axis=1))
+            xs, ys = fn(x, t_chunk, h, np.zeros((0, 1)), P)
             xs = np.asarray(xs, dtype=float).reshape(-1, B, size)
             xs_parts.append(xs)
             ys_parts.append(np.asarray(ys, dtype=float).reshape(-1, B, size))
@@ -149,6 +169,10 @@ def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], para
                 "version": __version__, "batch_size": B, "copy": b,
                 "params": {k: params[b][k] for k in keys}, "compile_time": compile_time,
                 "wall_time": wall, "status": "ok", "n_states": cd.engine.nx,
-                "blocks": [leaf.name for leaf in built.leaves], "n_evaluations": 4 * n + 1}
+                "blocks": [leaf.name for leaf in built.leaves], "n_evaluations": 4 * n + 1,
+                "jit": cd.compile_info is not None}
+        if cd.compile_info is not None:
+            meta.update(library=str(cd.compile_info.library),
+                        library_cached=cd.compile_info.cached)
         results.append(log.result(meta))
     return results

@@ -321,11 +321,19 @@ class CompiledDiagram:
                 f"its traced derivative differs from the numeric one at t = {t:g}"))
 
     def segment(self, n: int) -> _Call:
-        """``n`` RK4 steps in one call: ``(x0, t[1 x n], h, xd, p) -> (x_1..x_n, y_0..y_n-1)``."""
+        """:meth:`segment_function` evaluated on buffers (see :meth:`run_segment`)."""
         if n not in self._segments:
-            fn = self._chunk_functions.get(n)
-            self._segments[n] = _Call(fn if fn is not None else self._loop(n))
+            self._segments[n] = _Call(self.segment_function(n))
         return self._segments[n]
+
+    def segment_function(self, n: int) -> ca.Function:
+        """``n`` RK4 steps: ``(x0, t[1 x n], h, xd, p) -> (x_1..x_n, y_0..y_n-1)``.
+
+        The compiled C loop when ``jit`` was given and ``n`` is a chunk length,
+        else a ``mapaccum`` of the step in CasADi's virtual machine.
+        """
+        fn = self._chunk_functions.get(n)
+        return fn if fn is not None else self._loop(n)
 
     def _loop(self, n: int) -> ca.Function:
         """The step repeated ``n`` times (``mapaccum``), with ``h``, ``xd`` and ``p``

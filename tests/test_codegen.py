@@ -133,3 +133,26 @@ def test_the_compiled_library_integrates_like_the_virtual_machine(private_cache)
     again = simulate(_sampled_loop(), 2.0, dt=1e-3, backend="compiled", jit=True)
     assert again.meta["library_cached"] is True
     assert again.meta["library"] == jit.meta["library"]
+
+
+@needs_cc
+def test_a_compiled_batch_keeps_its_parameters_as_inputs(private_cache):
+    from admittance.diagrams import simulate_batch
+
+    d = Diagram("decay")
+    x, k = d.add(Integrator(initial=1.0, name="x"), Gain(-1.0, name="k"))
+    d.connect(x.outputs.y, k.inputs.u)
+    d.connect(k.outputs.y, x.inputs.u)
+    built = d.build()
+    gains = [{"k.k": -1.0}, {"k.k": -2.0}, {"k.k": -0.5}]
+    vm = simulate_batch(built, 1.0, params=gains)
+    c = simulate_batch(built, 1.0, params=gains, jit=True)
+    assert c[0].meta["jit"] and not c[0].meta["library_cached"]
+    for a, b, g in zip(vm, c, gains):
+        np.testing.assert_allclose(b["x.y"], a["x.y"], rtol=1e-13)
+        # RK4 at 1 ms on exp(k t): relative error ~ (k h)^4 / 120
+        assert abs(b["x.y"][-1] / np.exp(g["k.k"]) - 1) < 1e-12
+    # other values, same library: the gains are inputs of the C code
+    again = simulate_batch(built, 1.0, params=[{"k.k": -3.0}, {"k.k": -4.0}], jit=True)
+    assert again[0].meta["library_cached"] and again[0].meta["library"] == c[0].meta["library"]
+    assert abs(again[1]["x.y"][-1] / np.exp(-4.0) - 1) < 1e-10
