@@ -22,7 +22,8 @@ from admittance.blocks.errors import SimulationError
 from .build import BuiltDiagram
 from .diagram import Diagram
 from .result import SimulationResult
-from .simulator import _Log, simulate
+from .runners import _Log
+from .simulator import simulate
 
 __all__ = ["simulate_batch"]
 
