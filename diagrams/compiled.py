@@ -451,24 +451,26 @@ class _Call:
         return self.res
 
 
-def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool) -> CompiledDiagram | None:
+def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool,
+                    graph: str = "SX") -> CompiledDiagram | None:
     """The compiled diagram, or ``None`` after a :class:`BackendWarning` saying why not.
 
-    Without parameter overrides the compiled diagram is cached on ``built``,
-    so simulating the same built diagram again reuses its functions.
+    Without parameter overrides the compiled diagram is cached on ``built``
+    (per ``jit`` and ``graph``), so simulating the same built diagram again
+    reuses its functions.
     """
     cache = built.__dict__.setdefault("_compiled", {})
-    if not params and jit in cache:
-        return cache[jit]
+    if not params and (jit, graph) in cache:
+        return cache[jit, graph]
     try:
         try:
-            compiled = CompiledDiagram(built, params, jit=jit)
+            compiled = CompiledDiagram(built, params, jit=jit, graph=graph)
         except CompilerError as exc:
             warnings.warn(f"{exc}; the compiled backend runs in CasADi's virtual machine",
                           BackendWarning, stacklevel=3)
-            compiled = CompiledDiagram(built, params, jit=False)
+            compiled = CompiledDiagram(built, params, jit=False, graph=graph)
         if not params:
-            cache[jit] = compiled
+            cache[jit, graph] = compiled
         return compiled
     except UntraceableBlockError as exc:
         warnings.warn(f"{exc}; running the numeric backend instead", BackendWarning,

@@ -96,6 +96,7 @@ def simulate(
     initial_discrete: Mapping[str, Any] | None = None,
     backend: str = "numeric",
     jit: bool = False,
+    graph: str = "SX",
 ) -> SimulationResult:
     """Simulate a diagram from ``t_start`` to ``t_final``.
 
@@ -135,6 +136,14 @@ def simulate(
         ``meta["library_cached"]`` says whether the library came from the
         cache.  Without a C compiler it warns and runs in CasADi's virtual
         machine.
+    graph
+        With the compiled backend, trace into CasADi's scalar graph ``"SX"``
+        (the default; best for the reference loop and Fig. 2, and the only
+        one that drops unread discrete states and merges common
+        subexpressions) or its matrix graph ``"MX"`` (matrix operations kept
+        whole: faster in the virtual machine for large RBF networks, e.g.
+        2.5x at 1024 centres; see :doc:`/performance`).  Blocks written with
+        numpy functions on object arrays may trace only into ``"SX"``.
 
     Returns
     -------
@@ -174,6 +183,8 @@ def simulate(
         raise ValueError(f"log_dt must be positive and finite, got {log_dt!r}")
     if backend not in ("numeric", "compiled"):
         raise ValueError(f"backend must be 'numeric' or 'compiled', got {backend!r}")
+    if graph not in ("SX", "MX"):
+        raise ValueError(f"graph must be 'SX' or 'MX', got {graph!r}")
     if backend == "compiled" and solver == "adaptive":
         raise ValueError("the compiled backend integrates with solver='rk4' or 'cvodes'")
 
@@ -182,7 +193,7 @@ def simulate(
         from .compiled import compile_or_warn
 
         compile_start = _time.perf_counter()
-        compiled = compile_or_warn(built, params, jit)
+        compiled = compile_or_warn(built, params, jit, graph)
         compile_time = _time.perf_counter() - compile_start
     engine = compiled.engine if compiled is not None else Engine(built, params)
     x = engine.initial_state(initial_state)
@@ -212,7 +223,7 @@ def simulate(
     }
     meta["backend"] = "compiled" if compiled is not None else "numeric"
     if backend == "compiled":
-        meta.update(jit=jit, compile_time=compile_time)
+        meta.update(jit=jit, graph=graph, compile_time=compile_time)
         info = getattr(compiled, "compile_info", None)
         if info is not None:  # the C library: its path and whether the disk cache had it
             meta.update(library=str(info.library), library_cached=info.cached,

@@ -210,7 +210,7 @@ def test_the_fig2_diagram_traces_and_agrees_with_numpy():
     assert worst < 1e-9
     # the learner's data sums never reach the continuous part: only the
     # policy gain (8 numbers) and the learned flag are passed to each segment
-    compiled = built.__dict__["_compiled"][False]
+    compiled = built.__dict__["_compiled"][False, "SX"]
     total = sum(v.size for v in compiled.engine.xd)
     assert total > 2000 and len(compiled.xd_used) == 9
     # the numeric blocks agree that the other entries do not matter: with every
@@ -230,3 +230,21 @@ def test_the_fig2_diagram_traces_and_agrees_with_numpy():
         compiled.verify(0.3, x)
     finally:
         eng.xd = saved
+
+
+def test_the_matrix_graph_gives_the_numeric_result():
+    from admittance.analysis.tracking import tracking_diagram
+    from admittance.blocks import RBFLayer
+
+    layer = RBFLayer.grid([0.3, -2.6], [2.6, 0.3], 4, width_factor=1.5)
+    built = tracking_diagram("adaptive", "paper", q_layer=layer).build()
+    num = simulate(built, 0.3, dt=1e-3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BackendWarning)
+        mx = simulate(built, 0.3, dt=1e-3, backend="compiled", graph="MX")
+    assert mx.meta["backend"] == "compiled" and mx.meta["graph"] == "MX"
+    worst = max(float(np.max(np.abs(mx[k] - num[k]))) for k in num)
+    print(f"MX graph vs numeric, RBF tracking 0.3 s: {worst:.1e}")
+    assert worst < 1e-9
+    with pytest.raises(ValueError, match="graph must be 'SX' or 'MX'"):
+        simulate(built, 0.1, backend="compiled", graph="mx")
