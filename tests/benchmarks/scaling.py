@@ -1,13 +1,15 @@
 """How the engine scales: RBF centres (16 to 1024) and arm links (2, 3, 6).
 
-Run ``python tests/benchmarks/scaling.py [--t-final T] [--jit]``.  Each row times the
-same diagram with the numeric backend and the compiled backend (RK4 at
-1 ms, after one untimed run of the same length that traces the diagram and
-builds its segment functions), and prints the wall
-time per simulated second and the ratio.  The RBF rows use the tracking
-diagram (paper trajectory, adaptive controller) with a square grid of
-``q`` centres; the link rows use an n-link arm under PD + gravity
-compensation holding a pose.
+Run ``python tests/benchmarks/scaling.py [--t-final T] [--jit] [--mx]
+[--max-centres N]``.  Each row times the same diagram with the numeric
+backend and the compiled backend (RK4 at 1 ms, after one untimed run of the
+same length that traces the diagram and builds its segment functions), and
+prints the wall time per simulated second and the ratio; ``--jit`` adds the
+backend compiled to C (with the first run's time, which includes compiling
+unless the library is cached), ``--mx`` the matrix graph (``graph="MX"``).
+The RBF rows use the tracking diagram (paper trajectory, adaptive
+controller) with a square grid of ``q`` centres; the link rows use an
+n-link arm under PD + gravity compensation holding a pose.
 """
 
 from __future__ import annotations
@@ -47,22 +49,27 @@ def arm_diagram(n: int) -> Diagram:
     return d
 
 
-def timed(built, t_final, backend, jit=False):
+def timed(built, t_final, backend, jit=False, graph="SX"):
     t0 = time.perf_counter()
-    simulate(built, t_final, backend=backend, log_every=10, jit=jit)  # warm-up: trace, compile
+    simulate(built, t_final, backend=backend, log_every=10, jit=jit,  # warm-up: trace, compile
+             graph=graph)
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = simulate(built, t_final, backend=backend, log_every=10, jit=jit)
+    res = simulate(built, t_final, backend=backend, log_every=10, jit=jit, graph=graph)
     return time.perf_counter() - t0, res, first
 
 
-def row(label, diagram, t_final, jit):
+def row(label, diagram, t_final, jit, mx):
     built = diagram.build()
     num, a, _ = timed(built, t_final, "numeric")
     comp, b, _ = timed(built, t_final, "compiled")
     diff = max(float(np.max(np.abs(a[k] - b[k]))) for k in ("robot.q", "robot.qd"))
     line = (f"  {label:24s} numeric {num / t_final * 1e3:8.1f} ms/s   compiled "
             f"{comp / t_final * 1e3:7.1f} ms/s ({num / comp:5.1f}x)")
+    if mx:
+        matrix, m, _ = timed(built, t_final, "compiled", graph="MX")
+        diff = max(diff, *(float(np.max(np.abs(a[k] - m[k]))) for k in ("robot.q", "robot.qd")))
+        line += f"   MX {matrix / t_final * 1e3:7.1f} ms/s ({num / matrix:5.1f}x)"
     if jit:
         fast, c, first = timed(built, t_final, "compiled", jit=True)
         diff = max(diff, *(float(np.max(np.abs(a[k] - c[k]))) for k in ("robot.q", "robot.qd")))
@@ -77,15 +84,19 @@ def main(argv=None):
     ap.add_argument("--t-final", type=float, default=1.0)
     ap.add_argument("--jit", action="store_true", help="also time the compiled backend "
                     "compiled to C (the first run's time includes compiling, unless cached)")
+    ap.add_argument("--mx", action="store_true", help="also time the compiled backend on "
+                    "CasADi's matrix graph (graph='MX', virtual machine)")
+    ap.add_argument("--max-centres", type=int, default=32,
+                    help="largest grid per joint in the RBF rows (default 32: 1024 centres)")
     args = ap.parse_args(argv)
     print(f"wall time per simulated second, RK4 1 ms, {args.t_final:g} s runs")
     print(" RBF centres over q (x 25 over qd):")
-    for per_joint in (4, 8, 16, 32):
+    for per_joint in (p for p in (4, 8, 16, 32) if p <= args.max_centres):
         row(f"{per_joint}x{per_joint} = {per_joint**2} centres", rbf_diagram(per_joint),
-            args.t_final, args.jit)
+            args.t_final, args.jit, args.mx)
     print(" arm links (PD + gravity):")
     for n in (2, 3, 6):
-        row(f"{n} links", arm_diagram(n), args.t_final, args.jit)
+        row(f"{n} links", arm_diagram(n), args.t_final, args.jit, args.mx)
     return 0
 
 
