@@ -22,7 +22,9 @@
     Run the example study on every combination of the given scenario keys
     (see :mod:`admittance.analysis.sweep`), locally in parallel or on a Dask
     cluster; each point's result is written as it finishes, and a rerun
-    computes only the missing points.
+    computes only the missing points.  Values are TOML literals separated
+    by commas (``0.5,1,[1.0,2.0]``); bare words are strings
+    (``solver.backend=numeric,compiled``).
 
 ``admittance example [--out DIR] [--t-final T] [--dt DT]``
     Simulate the example diagram :func:`admittance.analysis.examples.arm_in_contact`
@@ -106,8 +108,24 @@ def _parse_set(items: list[str]) -> dict[str, list]:
         if not eq or not values:
             raise SystemExit(f"admittance sweep: --set needs KEY=V1,V2,..., got {item!r}")
         # values are TOML literals (numbers, [lists], "strings"); nothing is executed
-        grid[key.strip()] = tomllib.loads(f"v = [{values}]")["v"]
+        try:
+            grid[key.strip()] = tomllib.loads(f"v = [{values}]")["v"]
+        except tomllib.TOMLDecodeError:
+            if any(ch in values for ch in '[]"'):
+                raise SystemExit(f"admittance sweep: cannot read the values of {item!r}: give "
+                                 "TOML literals separated by commas, e.g. 0.5,1,[1.0,2.0],"
+                                 '"compiled"') from None
+            # bare words (solver.backend=numeric,compiled) are strings
+            grid[key.strip()] = [_literal(tomllib, word.strip()) for word in values.split(",")]
     return grid
+
+
+def _literal(tomllib: Any, word: str) -> Any:
+    """A TOML literal (number, boolean) if ``word`` is one, else ``word`` itself."""
+    try:
+        return tomllib.loads(f"v = {word}")["v"]
+    except tomllib.TOMLDecodeError:
+        return word
 
 
 def _sweep(args: argparse.Namespace) -> int:

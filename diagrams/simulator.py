@@ -141,8 +141,8 @@ def simulate(
         (the default; best for the reference loop and Fig. 2, and the only
         one that drops unread discrete states and merges common
         subexpressions) or its matrix graph ``"MX"`` (matrix operations kept
-        whole: faster in the virtual machine for large RBF networks, e.g.
-        2.5x at 1024 centres; see :doc:`/performance`).  Blocks written with
+        whole: faster in the virtual machine for large RBF networks, 1.6x
+        the numeric backend at 1024 centres; see :doc:`/performance`).  Blocks written with
         numpy functions on object arrays may trace only into ``"SX"``.
 
     Returns

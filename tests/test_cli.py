@@ -1,5 +1,6 @@
 """The ``admittance`` command."""
 
+import json
 import os
 import subprocess
 import sys
@@ -42,3 +43,15 @@ def test_sweep_command(tmp_path, capsys):
     assert main(args) == 0
     assert "0 computed, 2 reused" in capsys.readouterr().out
     assert main(["sweep", "--set", "environment.stifness=1", "--out", str(tmp_path)]) == 2
+
+
+def test_sweep_values_may_be_bare_words_and_bad_ones_are_named(tmp_path, capsys):
+    args = ["sweep", "--set", "solver.backend=numeric,compiled", "--set",
+            "durations.tracking=0.2", "--set", "solver.dt=0.002", "--out", str(tmp_path),
+            "--workers", "1"]
+    assert main(args) == 0
+    assert "2 computed" in capsys.readouterr().out
+    records = [json.loads(p.read_text()) for p in (tmp_path / "points").glob("*.json")]
+    assert sorted(r["point"]["solver.backend"] for r in records) == ["compiled", "numeric"]
+    with pytest.raises(SystemExit, match="cannot read the values of 'environment.stiffness"):
+        main(["sweep", "--set", "environment.stiffness=[1,", "--out", str(tmp_path)])
