@@ -28,6 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,8 +37,8 @@ import casadi as ca
 
 from admittance.blocks.errors import AdmittanceError
 
-__all__ = ["CompileInfo", "CompilerError", "cache_dir", "cached_library", "compile_functions",
-           "find_compiler", "generate_source"]
+__all__ = ["LARGE_SOURCE", "CompileInfo", "CompileWarning", "CompilerError", "cache_dir",
+           "cached_library", "compile_functions", "find_compiler", "generate_source"]
 
 
 class CompilerError(AdmittanceError, RuntimeError):
@@ -88,6 +89,27 @@ def find_compiler() -> list[str]:
                         "virtual machine")
 
 
+#: Sources above this many characters warn before compiling (gcc's time
+#: grows faster than linearly with the size of one straight-line function:
+#: 0.7 MB took 11 s at -O1, 10.9 MB more than 17 minutes).
+LARGE_SOURCE = 4_000_000
+
+
+class CompileWarning(UserWarning):
+    """Compiling the generated code is likely to be slow."""
+
+
+def _remove_stale_builds(folder: Path, max_age: float = 86400.0) -> None:
+    """Delete build folders left by compiles that were killed (older than a day)."""
+    now = time.time()
+    for stale in folder.glob(".build-*"):
+        try:
+            if now - stale.stat().st_mtime > max_age:
+                shutil.rmtree(stale, ignore_errors=True)
+        except OSError:  # removed meanwhile by another process
+            pass
+
+
 def generate_source(functions: Sequence[ca.Function], name: str) -> str:
     """One C file defining ``functions`` (and, once, every function they call)."""
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -119,7 +141,13 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
     if library.exists():
         return CompileInfo(library, True, time.perf_counter() - start, 0)
     text = source()
+    if len(text) > LARGE_SOURCE:
+        warnings.warn(f"the generated C code is {len(text) / 1e6:.1f} MB; compiling it may take "
+                      f"many minutes and gigabytes of memory (a 10.9 MB source took over 17 "
+                      f"minutes at -O1). For a graph this large, graph='MX' without jit is "
+                      f"usually faster overall", CompileWarning, stacklevel=3)
     folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+    _remove_stale_builds(folder)
     with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
         src = Path(tmp) / f"{name}.c"
         src.write_text(text)

@@ -156,3 +156,19 @@ def test_a_compiled_batch_keeps_its_parameters_as_inputs(private_cache):
     again = simulate_batch(built, 1.0, params=[{"k.k": -3.0}, {"k.k": -4.0}], jit=True)
     assert again[0].meta["library_cached"] and again[0].meta["library"] == c[0].meta["library"]
     assert abs(again[1]["x.y"][-1] / np.exp(-4.0) - 1) < 1e-10
+
+
+@needs_cc
+def test_a_large_source_warns_and_stale_build_folders_are_removed(private_cache, monkeypatch):
+    import admittance.diagrams.codegen as cg
+
+    private_cache.mkdir(parents=True)
+    stale, fresh = private_cache / ".build-stale", private_cache / ".build-fresh"
+    stale.mkdir()
+    fresh.mkdir()  # a compile running now in another process: kept
+    old = stale.stat().st_mtime - 2 * 86400
+    os.utime(stale, (old, old))
+    monkeypatch.setattr(cg, "LARGE_SOURCE", 10)
+    with pytest.warns(cg.CompileWarning, match="graph='MX'"):
+        compile_functions([_square_plus(5.0)], "t")
+    assert not stale.exists() and fresh.exists()
