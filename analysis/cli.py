@@ -10,8 +10,8 @@
     says which study failed.  ``--quick`` shortens the runs (a first look;
     the tests use it).  ``--backend compiled`` traces every simulated
     diagram into CasADi, ``--jit`` also compiles it to C (cached on disk:
-    the first run on a machine compiles, about 20 s per diagram); both
-    override the scenario's ``solver.backend`` and ``solver.jit``.
+    the first run on a machine compiles four libraries, about 11 s each);
+    both override the scenario's ``solver.backend`` and ``solver.jit``.
 
 ``admittance analyze [--scenario FILE] [--json OUT]``
     Print the ARE comparison (Algorithm 1 on the environment alone against
@@ -116,16 +116,26 @@ def _parse_set(items: list[str]) -> dict[str, list]:
                                  "TOML literals separated by commas, e.g. 0.5,1,[1.0,2.0],"
                                  '"compiled"') from None
             # bare words (solver.backend=numeric,compiled) are strings
-            grid[key.strip()] = [_literal(tomllib, word.strip()) for word in values.split(",")]
+            grid[key.strip()] = [_literal(tomllib, word.strip(), item)
+                                 for word in values.split(",")]
     return grid
 
 
-def _literal(tomllib: Any, word: str) -> Any:
-    """A TOML literal (number, boolean) if ``word`` is one, else ``word`` itself."""
+def _literal(tomllib: Any, word: str, item: str) -> Any:
+    """A TOML number or boolean if ``word`` is one, a bare word as a string, else an error."""
+    import re
+
     try:
-        return tomllib.loads(f"v = {word}")["v"]
+        value = tomllib.loads(f"v = {word}")["v"]
+        if isinstance(value, (bool, int, float)) and "#" not in word:
+            return value
     except tomllib.TOMLDecodeError:
+        pass
+    if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", word):
         return word
+    raise SystemExit(f"admittance sweep: cannot read the value {word!r} of {item!r}: give "
+                     "numbers, true/false, [lists], \"strings\" or bare words, separated "
+                     "by commas")
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -159,9 +169,16 @@ def _with_backend(scenario: Any, backend: str | None, jit: bool) -> Any:
     """The scenario with ``solver.backend`` / ``solver.jit`` from the command line."""
     from .scenario import ScenarioError, parse_scenario
 
+    if jit and backend == "numeric":
+        print("admittance reproduce: --jit compiles the compiled backend to C; it cannot "
+              "go with --backend numeric", file=sys.stderr)
+        return None
     data = scenario.as_dict()
     data["solver"]["backend"] = "compiled" if jit else backend or data["solver"]["backend"]
-    data["solver"]["jit"] = bool(jit)
+    if jit:
+        data["solver"]["jit"] = True
+    elif backend == "numeric":
+        data["solver"]["jit"] = False  # a scenario's solver.jit applies to 'compiled' only
     try:
         return parse_scenario(data, source=scenario.source)
     except ScenarioError as exc:

@@ -336,6 +336,9 @@ def _check_consistency(v: dict[str, dict[str, Any]]) -> None:
                                 f"joint {j + 1} of the environment: under u = -K0 xi its "
                                 f"eigenvalue is (K1 - G_E) / C_E = {(K1 - g) / c:.6g} >= 0; "
                                 f"K1 must be < G_E = {g}")
+    if v["solver"]["jit"] and v["solver"]["backend"] != "compiled":
+        raise ScenarioError("solver.jit", "compiles the compiled backend to C: set "
+                            "solver.backend = 'compiled' too, or solver.jit = false")
     if v["solver"]["backend"] == "compiled" and v["solver"]["method"] != "rk4":
         raise ScenarioError("solver.backend", "'compiled' integrates with RK4: set "
                             "solver.method = 'rk4' or solver.backend = 'numeric'")

@@ -59,9 +59,12 @@ def simulate_batch(
         state) or ``"numeric"`` (copies one after the other).
     jit
         Compiled backend: run the step loops compiled to C (see
-        :func:`simulate`).  The overridden parameters are inputs of the C
-        code, not constants, so one library serves every batch of the same
-        diagram and keys, whatever the values.
+        :func:`simulate`).  In the vectorized call the overridden parameters
+        are inputs of the C code, not constants, so one library serves every
+        batch of the same diagram and keys, whatever the values.  A diagram
+        with discrete states runs copy by copy with its parameters as
+        constants, so every distinct value compiles its own library: leave
+        ``jit`` off for those.
 
     Examples
     --------

@@ -3,19 +3,26 @@
 :func:`compile_functions` writes CasADi functions to one C file
 (:class:`casadi.CodeGenerator`), compiles it with the system C compiler into a
 shared library and loads every function back with :func:`casadi.external`.
-The library is stored under :func:`cache_dir`, named by a SHA-256 of the C
-source, the compiler command and the CasADi version, so the same diagram
-compiles once per machine: a later process (or a later ``simulate`` call with
-other initial states) loads the library in milliseconds.
+The library is stored under :func:`cache_dir`, named by a SHA-256 of a key,
+the compiler command and the CasADi version; the key is the C source for
+:func:`compile_functions`, and for the compiled backend the serialized
+traced functions the source is generated from (:func:`load_library`), so a
+cache hit costs no code generation.  The same diagram thus compiles once per
+machine: a later process (or a later ``simulate`` call with other initial
+states) loads the library in milliseconds.  The C source is kept beside
+the library (``<name>_<hash>.c``) for inspection.
 
-A library is found by the hash of the source it was built from, and the
-source is kept beside it (``<name>_<hash>.c``) for inspection.  The cache is
-created readable by its owner only: like any compiled-code cache (numba's,
-CasADi's own), whoever can write to it can make this process run code, so
-do not point ``ADMITTANCE_CACHE_DIR`` at a shared folder.  A library is
-compiled under a temporary name and renamed into place, so two processes
-compiling the same diagram at once, or an interrupted compile, cannot leave
-a half-written library behind.
+When this module creates the cache folder it makes it readable by its owner
+only (mode 0700; a folder that already exists keeps its permissions).  Like
+any compiled-code cache (numba's, CasADi's own), whoever can write to it can
+make this process run code, so do not point ``ADMITTANCE_CACHE_DIR`` at a
+shared folder.  A library is compiled under a temporary name and renamed
+into place, so two processes compiling the same diagram at once, or an
+interrupted compile, cannot leave a half-written library behind; a cached
+library that does not load (copied from another machine) is rebuilt.
+Without a C compiler nothing can be built or looked up (the key includes the
+compiler command): the compiled backend then warns and runs in CasADi's
+virtual machine.
 """
 
 from __future__ import annotations
@@ -38,7 +45,8 @@ import casadi as ca
 from admittance.blocks.errors import AdmittanceError
 
 __all__ = ["LARGE_SOURCE", "CompileInfo", "CompileWarning", "CompilerError", "cache_dir",
-           "cached_library", "compile_functions", "find_compiler", "generate_source"]
+           "cached_library", "compile_functions", "find_compiler", "generate_source",
+           "load_library"]
 
 
 class CompilerError(AdmittanceError, RuntimeError):
@@ -146,20 +154,55 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
                       f"many minutes and gigabytes of memory (a 10.9 MB source took over 17 "
                       f"minutes at -O1). For a graph this large, graph='MX' without jit is "
                       f"usually faster overall", CompileWarning, stacklevel=3)
-    folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-    _remove_stale_builds(folder)
-    with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
-        src = Path(tmp) / f"{name}.c"
-        src.write_text(text)
-        out = Path(tmp) / f"{name}{suffix}"
-        proc = subprocess.run([*command, "-o", str(out), str(src)], capture_output=True,
-                              text=True, check=False)
-        if proc.returncode != 0:
-            raise CompilerError(f"{' '.join(command)} failed on the generated code "
-                                f"(exit {proc.returncode}): {proc.stderr.strip()[:2000]}")
-        os.replace(src, library.with_suffix(".c"))
-        os.replace(out, library)  # atomic: a reader sees no library or a whole one
+    try:
+        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+        _remove_stale_builds(folder)
+        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+            src = Path(tmp) / f"{name}.c"
+            src.write_text(text)
+            out = Path(tmp) / f"{name}{suffix}"
+            proc = subprocess.run([*command, "-o", str(out), str(src)], capture_output=True,
+                                  text=True, check=False)
+            if proc.returncode != 0:
+                raise CompilerError(f"{' '.join(command)} failed on the generated code "
+                                    f"(exit {proc.returncode}): {proc.stderr.strip()[:2000]}")
+            os.replace(src, library.with_suffix(".c"))
+            os.replace(out, library)  # atomic: a reader sees no library or a whole one
+    except OSError as exc:  # a compiler that cannot run, a cache folder that cannot be written
+        raise CompilerError(f"cannot compile the generated code with {' '.join(command)} into "
+                            f"{folder}: {exc}") from exc
     return CompileInfo(library, False, time.perf_counter() - start, len(text))
+
+
+def load_library(key: str, source: Callable[[], str], name: str, names: Sequence[str], *,
+                 flags: Sequence[str] = ("-O1",), directory: Path | None = None
+                 ) -> tuple[dict[str, ca.Function], CompileInfo]:
+    """:func:`cached_library`, then the functions ``names`` loaded from it.
+
+    A cached library that does not load (copied from another machine, a
+    different libc, a damaged file) is deleted and compiled again once.
+
+    Raises
+    ------
+    CompilerError
+        No compiler, a failed compile, or a library that does not load.
+    """
+    info = cached_library(key, source, name, flags=flags, directory=directory)
+    try:
+        return {n: ca.external(n, str(info.library)) for n in names}, info
+    except RuntimeError as exc:
+        if not info.cached:
+            raise CompilerError(f"the library {info.library} does not load: {exc}") from exc
+        try:
+            info.library.unlink()
+        except OSError as err:
+            raise CompilerError(f"the cached library {info.library} does not load ({exc}) "
+                                f"and cannot be removed: {err}") from err
+    info = cached_library(key, source, name, flags=flags, directory=directory)
+    try:
+        return {n: ca.external(n, str(info.library)) for n in names}, info
+    except RuntimeError as exc:
+        raise CompilerError(f"the library {info.library} does not load: {exc}") from exc
 
 
 def compile_functions(functions: Sequence[ca.Function], name: str, *,
@@ -206,7 +249,7 @@ def compile_functions(functions: Sequence[ca.Function], name: str, *,
     """
     start = time.perf_counter()
     text = generate_source(functions, name)
-    info = cached_library(text, lambda: text, name, flags=flags, directory=directory)
-    loaded = {fn.name(): ca.external(fn.name(), str(info.library)) for fn in functions}
+    loaded, info = load_library(text, lambda: text, name, [fn.name() for fn in functions],
+                                flags=flags, directory=directory)
     return loaded, CompileInfo(info.library, info.cached, time.perf_counter() - start,
                                len(text))

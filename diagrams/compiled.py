@@ -34,7 +34,7 @@ from admittance.blocks.evaluate import call_output, output_tuple
 from admittance.blocks.namespaces import casadi_xp, to_casadi
 
 from .build import BuiltDiagram
-from .codegen import CompileInfo, CompilerError, cached_library, generate_source
+from .codegen import CompileInfo, CompilerError, generate_source, load_library
 from .engine import Engine
 
 __all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError"]
@@ -88,9 +88,10 @@ class CompiledDiagram:
         the traced functions as constants.
     jit
         Compile the RK4 step and its step loops to C with the system
-        compiler (:func:`~admittance.diagrams.codegen.compile_functions`);
-        the library is cached on disk by the hash of its source, so the
-        compile time (reported in ``compile_info``) is paid once per machine.
+        compiler (:func:`~admittance.diagrams.codegen.load_library`); the
+        library is cached on disk under a hash of the traced ``rhs`` and
+        ``outputs``, so the compile time (reported in ``compile_info``) is
+        paid once per machine.
         Raises :class:`~admittance.diagrams.codegen.CompilerError` without a
         compiler.
     jit_flags
@@ -114,8 +115,9 @@ class CompiledDiagram:
     threads (use processes, as :func:`~admittance.analysis.sweep.run_sweep`
     does).  With ``jit`` the parameter values are constants of the C code:
     every distinct override compiles its own library, so sweep parameters
-    with :func:`~admittance.diagrams.simulate_batch` (symbolic parameters)
-    or in CasADi's virtual machine rather than with ``jit``.
+    with :func:`~admittance.diagrams.simulate_batch` (symbolic parameters,
+    for diagrams without discrete states) or in CasADi's virtual machine
+    rather than with ``jit``.
     """
 
     def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False,
@@ -257,10 +259,11 @@ class CompiledDiagram:
             return generate_source([self.step, *(self._loop(n) for n in self.CHUNKS
                                                  if n > 1)], "admittance_rk4")
 
-        self.compile_info = cached_library(key, source, "admittance_rk4", flags=flags)
-        lib = str(self.compile_info.library)
-        self.step = ca.external("rk4_step", lib)
-        self._chunk_functions = {n: ca.external(f"rk4_{n}", lib) for n in self.CHUNKS if n > 1}
+        names = ["rk4_step", *(f"rk4_{n}" for n in self.CHUNKS if n > 1)]
+        loaded, self.compile_info = load_library(key, source, "admittance_rk4", names,
+                                                 flags=flags)
+        self.step = loaded["rk4_step"]
+        self._chunk_functions = {n: loaded[f"rk4_{n}"] for n in self.CHUNKS if n > 1}
 
     def _used_discrete(self, dx: Any, y: Any) -> tuple[Any, Any]:
         """Replace the discrete-state inputs by the entries the functions read.

@@ -214,6 +214,9 @@ def simulate(
             compiled = None
             engine = Engine(built, params)
             engine.set_discrete(initial_discrete)
+    if solver == "cvodes" and engine.nx == 0:
+        raise ValueError(f"diagram '{built.name}' has no continuous state: there is nothing "
+                         "for CVODES to integrate; use solver='rk4'")
     events = _event_times(engine, t_start, t_final)
     log = _Log(engine)
     meta: dict[str, Any] = {
@@ -223,7 +226,9 @@ def simulate(
     }
     meta["backend"] = "compiled" if compiled is not None else "numeric"
     if backend == "compiled":
-        meta.update(jit=jit, graph=graph, compile_time=compile_time)
+        # what ran: a failed compile falls back to CasADi's virtual machine
+        meta.update(jit=getattr(compiled, "compile_info", None) is not None, graph=graph,
+                    compile_time=compile_time)
         info = getattr(compiled, "compile_info", None)
         if info is not None:  # the C library: its path and whether the disk cache had it
             meta.update(library=str(info.library), library_cached=info.cached,

@@ -55,3 +55,19 @@ def test_sweep_values_may_be_bare_words_and_bad_ones_are_named(tmp_path, capsys)
     assert sorted(r["point"]["solver.backend"] for r in records) == ["compiled", "numeric"]
     with pytest.raises(SystemExit, match="cannot read the values of 'environment.stiffness"):
         main(["sweep", "--set", "environment.stiffness=[1,", "--out", str(tmp_path)])
+    for bad in ("numeric,compiled,", "1,,2", "1 # c,d", "2024-01-01,abc"):
+        with pytest.raises(SystemExit, match="cannot read the value"):
+            main(["sweep", "--set", f"solver.backend={bad}", "--out", str(tmp_path)])
+
+
+def test_reproduce_backend_flags_are_checked(capsys):
+    from admittance.analysis.cli import _with_backend
+    from admittance.analysis.scenario import parse_scenario
+
+    jit_scenario = parse_scenario({"solver": {"backend": "compiled", "jit": True}})
+    kept = _with_backend(jit_scenario, "compiled", False)  # --backend compiled keeps jit
+    assert kept["solver"]["jit"] is True
+    assert _with_backend(jit_scenario, "numeric", False)["solver"]["jit"] is False
+    assert _with_backend(parse_scenario({}), None, True)["solver"]["backend"] == "compiled"
+    assert _with_backend(parse_scenario({}), "numeric", True) is None
+    assert "cannot go with --backend numeric" in capsys.readouterr().err

@@ -172,3 +172,37 @@ def test_a_large_source_warns_and_stale_build_folders_are_removed(private_cache,
     with pytest.warns(cg.CompileWarning, match="graph='MX'"):
         compile_functions([_square_plus(5.0)], "t")
     assert not stale.exists() and fresh.exists()
+
+
+def test_a_compiler_that_cannot_run_or_a_cache_that_cannot_be_written_falls_back(
+        private_cache, tmp_path, monkeypatch):
+    d = _sampled_loop().build()
+    ref = simulate(d, 0.5, dt=1e-3, backend="compiled")
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.raises(CompilerError, match="no-such-cc"):
+        compile_functions([_square_plus(1.0)], "t")
+    with pytest.warns(BackendWarning, match="virtual machine"):
+        res = simulate(_sampled_loop(), 0.5, dt=1e-3, backend="compiled", jit=True)
+    assert res.meta["jit"] is False and "library" not in res.meta  # what ran
+    assert np.array_equal(res["plant.y"], ref["plant.y"])
+    monkeypatch.delenv("CC")
+    if HAVE_CC:
+        (tmp_path / "a-file").write_text("")
+        monkeypatch.setenv("ADMITTANCE_CACHE_DIR", str(tmp_path / "a-file" / "cache"))
+        with pytest.raises(CompilerError, match="cannot compile"):
+            compile_functions([_square_plus(1.0)], "t")
+
+
+@needs_cc
+def test_a_cached_library_that_does_not_load_is_rebuilt(private_cache):
+    from admittance.diagrams.codegen import cached_library, generate_source, load_library
+
+    fn = _square_plus(7.0)
+    text = generate_source([fn], "t")
+    built = cached_library(text, lambda: text, "t")  # compiled, not loaded in this process
+    damaged = built.library.with_suffix(".tmp")
+    damaged.write_bytes(b"not a shared library")  # e.g. copied from another machine
+    os.replace(damaged, built.library)
+    fns, again = load_library(text, lambda: text, "t", ["square_plus"])
+    assert not again.cached and again.library == built.library
+    assert float(fns["square_plus"](1.0)) == 8.0

@@ -47,6 +47,7 @@ def test_file_round_trip(tmp_path):
     ({"solver": {"backend": "compiled", "method": "adaptive"}}, "solver.backend",
      "integrates with RK4"),
     ({"solver": {"jit": 1}}, "solver.jit", "true or false"),
+    ({"solver": {"jit": True}}, "solver.jit", "solver.backend = 'compiled'"),
     ({"robot": {"masses": [2.0, 0.0]}}, "robot.masses[1]", "> 0"),
 ])
 def test_invalid_scenarios_name_the_key(data, key, words):
