@@ -248,3 +248,13 @@ def test_the_matrix_graph_gives_the_numeric_result():
     assert worst < 1e-9
     with pytest.raises(ValueError, match="graph must be 'SX' or 'MX'"):
         simulate(built, 0.1, backend="compiled", graph="mx")
+
+
+def test_cvodes_needs_continuous_state():
+    from admittance.blocks import Constant, Gain
+
+    d = Diagram("no_states")
+    c, g = d.add(Constant(1.0, name="c"), Gain(2.0, name="g"))
+    d.connect(c.outputs.y, g.inputs.u)
+    with pytest.raises(ValueError, match="no continuous state.*solver='rk4'"):
+        simulate(d, 1.0, solver="cvodes", backend="compiled")
