@@ -83,10 +83,14 @@ def example_tracking_task(point: Mapping[str, Any]) -> dict[str, Any]:
 
     s = apply_overrides(point)
     env = s["environment"]
-    d = arm_in_contact(damping=env["damping"], stiffness=env["stiffness"],
-                       q0=tuple(s.get("robot.q0")), rest=tuple(env["rest"]))
+    d = arm_in_contact(q0=tuple(s.get("robot.q0")), rest=tuple(env["rest"]))
     t_end = s.get("durations.tracking")
+    # the environment as parameter overrides, not constructor arguments: the
+    # compiled backend traces them as symbols, so every point of a sweep over
+    # them shares one trace and one C library
     res = simulate(d, t_end, dt=s.get("solver.dt"), log_every=10,
+                   params={"environment.damping": env["damping"],
+                           "environment.stiffness": env["stiffness"]},
                    backend=s.get("solver.backend"), jit=s.get("solver.jit"))
     last = res.t >= t_end - min(5.0, t_end / 2)
     err = np.max(np.abs(res["scope.q"][last] - res["scope.q_d"][last]), axis=0)

@@ -62,9 +62,8 @@ def simulate_batch(
         :func:`simulate`).  In the vectorized call the overridden parameters
         are inputs of the C code, not constants, so one library serves every
         batch of the same diagram and keys, whatever the values.  A diagram
-        with discrete states runs copy by copy with its parameters as
-        constants, so every distinct value compiles its own library: leave
-        ``jit`` off for those.
+        with discrete states runs copy by copy through :func:`simulate`,
+        which also keeps numeric overrides symbolic: one library again.
 
     Examples
     --------

@@ -113,11 +113,11 @@ class CompiledDiagram:
     The segment functions evaluate on buffers owned by this object, so one
     compiled diagram must not run two simulations at once from different
     threads (use processes, as :func:`~admittance.analysis.sweep.run_sweep`
-    does).  With ``jit`` the parameter values are constants of the C code:
-    every distinct override compiles its own library, so sweep parameters
-    with :func:`~admittance.diagrams.simulate_batch` (symbolic parameters,
-    for diagrams without discrete states) or in CasADi's virtual machine
-    rather than with ``jit``.
+    does).  ``simulate(params=...)`` traces numeric-array overrides as
+    symbols (:func:`compile_or_warn`), so other values of the same keys reuse
+    the traced functions and the C library; overrides of other kinds
+    (layers, callables) are constants of the code, and each distinct one
+    compiles its own library with ``jit``.
     """
 
     def __init__(self, built: BuiltDiagram, params: Any = None, *, jit: bool = False,
@@ -227,9 +227,25 @@ class CompiledDiagram:
             self._load_library(jit_flags)
         else:
             self.step = self._rk4_step()
-        self.p_value = np.concatenate(
-            [np.ravel(eng.params[built.leaf(k.rpartition(".")[0]).index][k.rpartition(".")[2]])
-             for k in self.symbolic]) if self.symbolic else np.zeros(0)
+        self.p_value = self._parameter_values(eng)
+
+    def bound(self, params: Any) -> CompiledDiagram:
+        """A copy for other values of the symbolic parameters (``params``, validated
+        by the blocks); it shares the traced and compiled functions.  Like the
+        original, it must not run while another copy runs in another thread."""
+        copy = object.__new__(type(self))
+        copy.__dict__.update(self.__dict__)
+        copy.engine = Engine(self.built, params)
+        copy.p_value = self._parameter_values(copy.engine)
+        return copy
+
+    def _parameter_values(self, engine: Engine) -> np.ndarray:
+        """The symbolic parameters' values in ``engine``, stacked as ``p``."""
+        if not self.symbolic:
+            return np.zeros(0)
+        return np.concatenate([
+            np.ravel(engine.params[self.built.leaf(k.rpartition(".")[0]).index]
+                     [k.rpartition(".")[2]]) for k in self.symbolic])
 
     def _rk4_step(self) -> ca.Function:
         """One RK4 step from ``(t_k, x_k)``, with the outputs at the step's start."""
@@ -454,28 +470,57 @@ class _Call:
         return self.res
 
 
-def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool,
-                    graph: str = "SX") -> CompiledDiagram | None:
+def _numeric_keys(built: BuiltDiagram, params: Any) -> tuple[str, ...]:
+    """The override keys whose parameters are numeric arrays (they can be symbols)."""
+    keys = []
+    for key in params or {}:
+        block, _, name = key.rpartition(".")
+        try:
+            default = built.leaf(block).block.params.get(name)
+        except KeyError:
+            return ()  # an unknown block or parameter: the engine will name it
+        if not isinstance(default, np.ndarray):
+            return ()
+        keys.append(key)
+    return tuple(sorted(keys))
+
+
+def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool, graph: str = "SX", *,
+                    symbolic: bool = True) -> CompiledDiagram | None:
     """The compiled diagram, or ``None`` after a :class:`BackendWarning` saying why not.
 
-    Without parameter overrides the compiled diagram is cached on ``built``
-    (per ``jit`` and ``graph``), so simulating the same built diagram again
-    reuses its functions.
+    The compiled diagram is cached on ``built`` per ``jit``, ``graph`` and
+    set of overridden parameters: when every override is a numeric array,
+    those parameters are traced as symbols (inputs of the functions and of
+    the C code) and the cached diagram is rebound to the values, so a sweep
+    over them traces and compiles once.  Other overrides (layers, callables)
+    are baked in as constants and not cached; so are all of them with
+    ``symbolic=False``, or when a block cannot trace its parameters as symbols.
     """
     cache = built.__dict__.setdefault("_compiled", {})
-    if not params and (jit, graph) in cache:
-        return cache[jit, graph]
+    keys = _numeric_keys(built, params) if symbolic else ()
     try:
-        try:
-            compiled = CompiledDiagram(built, params, jit=jit, graph=graph)
-        except CompilerError as exc:
-            warnings.warn(f"{exc}; the compiled backend runs in CasADi's virtual machine",
-                          BackendWarning, stacklevel=3)
-            compiled = CompiledDiagram(built, params, jit=False, graph=graph)
-        if not params:
-            cache[jit, graph] = compiled
-        return compiled
+        if not params or (keys and len(keys) == len(params)):
+            try:
+                if (jit, graph, keys) not in cache:
+                    cache[jit, graph, keys] = _compile(built, None, jit, graph, keys)
+                compiled = cache[jit, graph, keys]
+                return compiled.bound(params) if keys else compiled
+            except UntraceableBlockError:
+                if not keys:
+                    raise  # nothing symbolic to give up: the diagram does not trace
+        return _compile(built, params, jit, graph, ())  # the values as constants
     except UntraceableBlockError as exc:
         warnings.warn(f"{exc}; running the numeric backend instead", BackendWarning,
                       stacklevel=3)
         return None
+
+
+def _compile(built: BuiltDiagram, params: Any, jit: bool, graph: str,
+             symbolic: tuple[str, ...]) -> CompiledDiagram:
+    try:
+        return CompiledDiagram(built, params, jit=jit, graph=graph, symbolic=symbolic)
+    except CompilerError as exc:
+        warnings.warn(f"{exc}; the compiled backend runs in CasADi's virtual machine",
+                      BackendWarning, stacklevel=4)
+        return CompiledDiagram(built, params, jit=False, graph=graph, symbolic=symbolic)

@@ -208,12 +208,25 @@ def simulate(
         except UntraceableBlockError as exc:
             import warnings
 
-            warnings.warn(f"{exc}; running the numeric backend instead", BackendWarning,
-                          stacklevel=2)
+            reason = str(exc)
             built.__dict__.get("_compiled", {}).clear()
-            compiled = None
-            engine = Engine(built, params)
-            engine.set_discrete(initial_discrete)
+            retry = None
+            if compiled.symbolic:  # a block may read a parameter as a number: bake it in
+                retry = compile_or_warn(built, params, jit, graph, symbolic=False)
+                if retry is not None:
+                    retry.engine.set_discrete(initial_discrete)
+                    try:
+                        retry.verify(t_start, x)
+                    except UntraceableBlockError as again:
+                        reason, retry = str(again), None
+            compiled = retry
+            if compiled is None:
+                warnings.warn(f"{reason}; running the numeric backend instead", BackendWarning,
+                              stacklevel=2)
+                engine = Engine(built, params)
+                engine.set_discrete(initial_discrete)
+            else:
+                engine = compiled.engine
     if solver == "cvodes" and engine.nx == 0:
         raise ValueError(f"diagram '{built.name}' has no continuous state: there is nothing "
                          "for CVODES to integrate; use solver='rk4'")

@@ -206,3 +206,16 @@ def test_a_cached_library_that_does_not_load_is_rebuilt(private_cache):
     fns, again = load_library(text, lambda: text, "t", ["square_plus"])
     assert not again.cached and again.library == built.library
     assert float(fns["square_plus"](1.0)) == 8.0
+
+
+@needs_cc
+def test_other_parameter_values_reuse_the_library(private_cache):
+    """A sweep over a gain compiles once: the gain is an input of the C code."""
+    runs = [simulate(_sampled_loop(), 1.0, dt=1e-3, params={"k.k": k}, backend="compiled",
+                     jit=True) for k in (2.0, 3.0)]
+    assert runs[0].meta["library"] == runs[1].meta["library"]
+    assert runs[1].meta["library_cached"] is True
+    for res, k in zip(runs, (2.0, 3.0)):
+        num = simulate(_sampled_loop(), 1.0, dt=1e-3, params={"k.k": k})
+        np.testing.assert_allclose(res["plant.y"], num["plant.y"], rtol=1e-12, atol=1e-13)
+    assert not np.allclose(runs[0]["plant.y"], runs[1]["plant.y"])

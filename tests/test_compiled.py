@@ -9,6 +9,7 @@ import pytest
 
 from admittance.blocks import (
     Constant,
+    Function,
     Gain,
     Integrator,
     LinearSystem,
@@ -210,7 +211,7 @@ def test_the_fig2_diagram_traces_and_agrees_with_numpy():
     assert worst < 1e-9
     # the learner's data sums never reach the continuous part: only the
     # policy gain (8 numbers) and the learned flag are passed to each segment
-    compiled = built.__dict__["_compiled"][False, "SX"]
+    compiled = built.__dict__["_compiled"][False, "SX", ()]
     total = sum(v.size for v in compiled.engine.xd)
     assert total > 2000 and len(compiled.xd_used) == 9
     # the numeric blocks agree that the other entries do not matter: with every
@@ -258,3 +259,50 @@ def test_cvodes_needs_continuous_state():
     d.connect(c.outputs.y, g.inputs.u)
     with pytest.raises(ValueError, match="no continuous state.*solver='rk4'"):
         simulate(d, 1.0, solver="cvodes", backend="compiled")
+
+
+def test_numeric_overrides_are_traced_once_as_symbols():
+    """Fig. 2 (discrete learner) in two environments: one trace, the numeric answers."""
+    from admittance.diagrams.fig2 import fig2_diagram
+
+    built = fig2_diagram(None, 1.0).build()
+    for damping in (0.01, 0.05):
+        params = {"environment.damping": np.eye(2) * damping}
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", BackendWarning)
+            comp = simulate(built, 0.3, dt=1e-3, params=params, backend="compiled")
+        num = simulate(built, 0.3, dt=1e-3, params=params)
+        worst = max(float(np.max(np.abs(comp[k] - num[k]))) for k in num)
+        assert worst < 1e-9, (damping, worst)
+    cache = built.__dict__["_compiled"]
+    assert list(cache) == [(False, "SX", ("environment.damping",))]
+    assert cache[False, "SX", ("environment.damping",)].symbolic == ("environment.damping",)
+    # the two runs differ: the parameter really is an input, not the first value baked in
+    assert not np.allclose(comp["environment.tau_ext"], simulate(
+        built, 0.3, dt=1e-3, params={"environment.damping": np.eye(2) * 0.01},
+        backend="compiled")["environment.tau_ext"])
+
+
+class _FloatGain(Function):
+    """Reads its numeric parameter with float(): fine as a constant, NaN as a symbol."""
+
+    def __init__(self):
+        super().__init__("float_gain")
+        self.add_input("u", ())
+        self.add_output("y", ())
+        self.add_parameter("k", np.array(2.0))
+
+    def output(self, t, u, p, xp):
+        return float(p.k) * u[0]
+
+
+def test_a_parameter_read_as_a_number_is_baked_in_instead():
+    d = Diagram("float_gain")
+    g, i = d.add(_FloatGain(), Integrator(initial=1.0, name="i"))
+    d.connect(i.outputs.y, g.inputs.u)
+    d.connect(g.outputs.y, i.inputs.u)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BackendWarning)  # no numeric fallback needed
+        res = simulate(d, 1.0, params={"float_gain.k": -1.5}, backend="compiled")
+    assert res.meta["backend"] == "compiled"
+    assert abs(float(res["i.y"][-1]) - np.exp(-1.5)) < 1e-11
