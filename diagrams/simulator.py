@@ -190,7 +190,7 @@ def simulate(
 
     compiled = None
     if backend == "compiled":
-        from .compiled import compile_or_warn
+        from .backend import compile_or_warn
 
         compile_start = _time.perf_counter()
         compiled = compile_or_warn(built, params, jit, graph)
