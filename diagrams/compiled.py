@@ -371,8 +371,10 @@ class CompiledDiagram:
         key = (tau, rtol, atol)
         if key not in self._integrators:
             ta, length, s = self.S.sym("ta"), self.S.sym("length"), self.S.sym("tau")
-            ode = length * self.rhs(ta + s * length, self.x, self.xdu, self.p_value)
-            dae = {"x": self.x, "p": ca.vertcat(ta, length, self.xdu), "t": s, "ode": ode}
+            # p is an input, not p_value baked in: copies from bound() share this cache
+            ode = length * self.rhs(ta + s * length, self.x, self.xdu, self.p)
+            dae = {"x": self.x, "p": ca.vertcat(ta, length, self.xdu, self.p), "t": s,
+                   "ode": ode}
             self._integrators[key] = ca.integrator(
                 "cvodes_segment", "cvodes", dae, 0.0, list(tau[1:]),
                 {"reltol": rtol, "abstol": atol, "max_num_steps": 100000})
@@ -391,7 +393,7 @@ class CompiledDiagram:
         names = call.fn.name_in()
         values = [np.zeros(a.size) for a in call.args]
         values[names.index("x0")] = x0
-        values[names.index("p")] = np.concatenate([[ta, length], xdu])
+        values[names.index("p")] = np.concatenate([[ta, length], xdu, self.p_value])
         try:
             xf = call(*values)[call.fn.name_out().index("xf")]
         except RuntimeError:

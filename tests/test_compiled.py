@@ -306,3 +306,18 @@ def test_a_parameter_read_as_a_number_is_baked_in_instead():
         res = simulate(d, 1.0, params={"float_gain.k": -1.5}, backend="compiled")
     assert res.meta["backend"] == "compiled"
     assert abs(float(res["i.y"][-1]) - np.exp(-1.5)) < 1e-11
+
+
+def test_cvodes_follows_each_value_of_a_symbolic_parameter():
+    """The integrators are cached per grid; the parameters must be their inputs."""
+    from admittance.analysis.examples import arm_in_contact
+
+    built = arm_in_contact().build()
+    for k in (1.0, 5.0):
+        p = {"environment.stiffness": k}
+        cv = simulate(built, 1.0, solver="cvodes", backend="compiled", params=p, rtol=1e-9,
+                      atol=1e-11, log_dt=0.01)
+        rk = simulate(built, 1.0, params=p, log_every=10)
+        err = float(np.max(np.abs(cv["robot.q"][-1] - rk["robot.q"][-1])))
+        print(f"stiffness {k:g}: CVODES vs RK4 1 ms {err:.1e} rad")
+        assert err < 1e-7  # RK4's own error at 1 ms is ~1e-9 here
