@@ -24,50 +24,64 @@ from .compiled import BackendWarning, CompiledDiagram, UntraceableBlockError
 __all__ = ["compile_or_warn"]
 
 
-def _numeric_keys(built: BuiltDiagram, params: Any) -> tuple[str, ...]:
-    """The override keys whose parameters are numeric arrays (they can be symbols)."""
+def _numeric_keys(built: BuiltDiagram, params: Any) -> tuple[str, ...] | None:
+    """The override keys, sorted, when every overridden parameter is a numeric array
+    (so that it can be a symbol); ``None`` otherwise."""
     keys = []
     for key in params or {}:
         block, _, name = key.rpartition(".")
         try:
             default = built.leaf(block).block.params.get(name)
         except KeyError:
-            return ()  # an unknown block or parameter: the engine will name it
+            return None  # an unknown block or parameter: the engine will name it
         if not isinstance(default, np.ndarray):
-            return ()
+            return None
         keys.append(key)
     return tuple(sorted(keys))
 
 
 def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool, graph: str = "SX", *,
-                    symbolic: bool = True) -> CompiledDiagram | None:
-    """The compiled diagram, or ``None`` after a :class:`BackendWarning` saying why not.
+                    t_start: float = 0.0, initial_state: Any = None,
+                    initial_discrete: Any = None) -> CompiledDiagram | None:
+    """The compiled diagram, checked at the initial state, or ``None`` after a
+    :class:`BackendWarning` saying why not.
 
     The compiled diagram is cached on ``built`` per ``jit``, ``graph`` and
     set of overridden parameters: when every override is a numeric array,
     those parameters are traced as symbols (inputs of the functions and of
     the C code) and the cached diagram is rebound to the values, so a sweep
     over them traces and compiles once.  Other overrides (layers, callables)
-    are baked in as constants and not cached; so are all of them with
-    ``symbolic=False``, or when a block cannot trace its parameters as symbols.
+    are baked in as constants and not cached, and so are numeric ones when
+    the symbolic trace fails or disagrees with the numeric engine (a block
+    that reads a parameter with ``float()``).
+
+    The returned diagram's engine holds the initial discrete states; it is
+    checked with :meth:`CompiledDiagram.verify
+    <admittance.diagrams.compiled.CompiledDiagram.verify>` at ``t_start``.
     """
     cache = built.__dict__.setdefault("_compiled", {})
-    keys = _numeric_keys(built, params) if symbolic else ()
-    try:
-        if not params or (keys and len(keys) == len(params)):
-            try:
-                if (jit, graph, keys) not in cache:
-                    cache[jit, graph, keys] = _compile(built, None, jit, graph, keys)
-                compiled = cache[jit, graph, keys]
-                return compiled.bound(params) if keys else compiled
-            except UntraceableBlockError:
-                if not keys:
-                    raise  # nothing symbolic to give up: the diagram does not trace
-        return _compile(built, params, jit, graph, ())  # the values as constants
-    except UntraceableBlockError as exc:
-        warnings.warn(f"{exc}; running the numeric backend instead", BackendWarning,
-                      stacklevel=3)
-        return None
+    keys = _numeric_keys(built, params)
+    reason = None
+    for symbolic in ((True, False) if keys else (False,)):
+        entry = (jit, graph, keys) if symbolic or not params else None
+        try:
+            if entry is None:
+                compiled = _compile(built, params, jit, graph, ())  # values as constants
+            else:
+                if entry not in cache:
+                    cache[entry] = _compile(built, None, jit, graph, keys or ())
+                compiled = cache[entry].bound(params) if params else cache[entry]
+            eng = compiled.engine
+            eng.xd = [leaf.block.initial_discrete.copy() for leaf in eng.discrete_leaves]
+            eng.set_discrete(initial_discrete)
+            compiled.verify(t_start, eng.initial_state(initial_state))
+            return compiled
+        except UntraceableBlockError as exc:
+            cache.pop(entry, None)
+            reason = exc
+    warnings.warn(f"{reason}; running the numeric backend instead", BackendWarning,
+                  stacklevel=3)
+    return None
 
 
 def _compile(built: BuiltDiagram, params: Any, jit: bool, graph: str,

@@ -193,40 +193,16 @@ def simulate(
         from .backend import compile_or_warn
 
         compile_start = _time.perf_counter()
-        compiled = compile_or_warn(built, params, jit, graph)
+        compiled = compile_or_warn(built, params, jit, graph, t_start=t_start,
+                                   initial_state=initial_state,
+                                   initial_discrete=initial_discrete)
         compile_time = _time.perf_counter() - compile_start
-    engine = compiled.engine if compiled is not None else Engine(built, params)
+    if compiled is not None:
+        engine = compiled.engine  # its discrete states already set and checked
+    else:
+        engine = Engine(built, params)
+        engine.set_discrete(initial_discrete)
     x = engine.initial_state(initial_state)
-    if compiled is not None:
-        engine.xd = [leaf.block.initial_discrete.copy() for leaf in engine.discrete_leaves]
-    engine.set_discrete(initial_discrete)
-    if compiled is not None:
-        from .compiled import BackendWarning, UntraceableBlockError
-
-        try:
-            compiled.verify(t_start, x)
-        except UntraceableBlockError as exc:
-            import warnings
-
-            reason = str(exc)
-            built.__dict__.get("_compiled", {}).clear()
-            retry = None
-            if compiled.symbolic:  # a block may read a parameter as a number: bake it in
-                retry = compile_or_warn(built, params, jit, graph, symbolic=False)
-                if retry is not None:
-                    retry.engine.set_discrete(initial_discrete)
-                    try:
-                        retry.verify(t_start, x)
-                    except UntraceableBlockError as again:
-                        reason, retry = str(again), None
-            compiled = retry
-            if compiled is None:
-                warnings.warn(f"{reason}; running the numeric backend instead", BackendWarning,
-                              stacklevel=2)
-                engine = Engine(built, params)
-                engine.set_discrete(initial_discrete)
-            else:
-                engine = compiled.engine
     if solver == "cvodes" and engine.nx == 0:
         raise ValueError(f"diagram '{built.name}' has no continuous state: there is nothing "
                          "for CVODES to integrate; use solver='rk4'")

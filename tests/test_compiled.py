@@ -130,8 +130,11 @@ def test_compiled_backend_requires_rk4_and_reuses_its_functions():
         simulate(d, 1.0, solver="adaptive", backend="compiled")
     built = d.build()
     simulate(built, 1.0, backend="compiled")
+    traced = built.__dict__["_compiled"][False, "SX", ()]
     second = simulate(built, 1.0, backend="compiled")
-    assert second.meta["compile_time"] < 1e-3  # cached on the built diagram
+    # cached on the built diagram: the same traced functions, nothing traced again
+    assert built.__dict__["_compiled"] == {(False, "SX", ()): traced}
+    assert second.meta["compile_time"] < 0.05  # a trace costs more; this is the lookup + check
     assert second["x.y"][-1] == pytest.approx(math.exp(-1.0), abs=1e-12)
 
 
