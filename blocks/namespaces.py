@@ -30,7 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["casadi_xp", "to_casadi"]
+__all__ = ["BufferedFunction", "casadi_xp", "to_casadi"]
 
 
 def to_casadi(value: Any) -> Any:
@@ -103,3 +103,39 @@ casadi_xp = SimpleNamespace(
     pi=np.pi,
 )
 """The CasADi array namespace (see the module documentation)."""
+
+
+class BufferedFunction:
+    """Evaluate a CasADi function on preallocated numpy buffers (not re-entrant).
+
+    A plain call converts every argument through SWIG, tens of microseconds
+    for a few numbers and ~0.1 ms for a few thousand; ``Function.buffer``
+    reads ``args`` and writes ``res`` in place.  The results are overwritten
+    by the next call: copy what must be kept.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x = ca.SX.sym("x", 2)
+    >>> f = BufferedFunction(ca.Function("f", [x], [ca.sum1(x), x * x]))
+    >>> total, squares = f([3.0, 4.0])
+    >>> float(total[0]), squares.tolist()
+    (7.0, [9.0, 16.0])
+    """
+
+    def __init__(self, fn: Any):
+        self.fn = fn
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._buf, self.evaluate = fn.buffer()  # evaluate(): on args as they are now
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *values: Any) -> list[np.ndarray]:
+        """Copy ``values`` (one per input, flattened) into the buffers and evaluate."""
+        for arg, value in zip(self.args, values, strict=True):
+            arg[:] = np.ravel(value)
+        self.evaluate()
+        return self.res

@@ -92,6 +92,7 @@ import numpy as np
 
 from .block import Continuous
 from .errors import BlockError
+from .namespaces import BufferedFunction
 from .rbf import RBFLayer
 
 __all__ = ["RBFController", "paper_layers"]
@@ -372,22 +373,15 @@ def _column(value: Any) -> Any:
 
 
 class _Packed:
-    """Evaluate a one-input, one-output CasADi Function in place (not re-entrant).
-
-    A plain call converts its argument through SWIG (tens of microseconds);
-    ``Function.buffer`` evaluates on preallocated memory in a few.
-    """
+    """A one-input, one-output function of the packed vector, on buffers (not re-entrant)."""
 
     def __init__(self, fn: ca.Function):
-        self._in = np.zeros(fn.nnz_in(0))
-        self._out = np.zeros(fn.nnz_out(0))
-        self._buf, self._eval = fn.buffer()
-        self._buf.set_arg(0, memoryview(self._in))
-        self._buf.set_res(0, memoryview(self._out))
+        self._fn = BufferedFunction(fn)
+        self._in, self._out = self._fn.args[0], self._fn.res[0]
 
     def __call__(self, x: np.ndarray, u: tuple, p: Any) -> np.ndarray:
         np.concatenate((x, *u, p.K, p.Lambda, (p.gamma_M, p.gamma_C, p.gamma_G, p.sigma_M,
                                                  p.sigma_C, p.sigma_G)), out=self._in)
-        self._eval()
+        self._fn.evaluate()
         # A copy: the buffer is overwritten by the next call, the engine keeps outputs.
         return self._out.copy()

@@ -31,7 +31,7 @@ import numpy as np
 
 from admittance.blocks.errors import AdmittanceError
 from admittance.blocks.evaluate import call_output, output_tuple
-from admittance.blocks.namespaces import casadi_xp, to_casadi
+from admittance.blocks.namespaces import BufferedFunction, casadi_xp, to_casadi
 
 from .build import BuiltDiagram
 from .codegen import CompileInfo, generate_source, load_library
@@ -217,10 +217,10 @@ class CompiledDiagram:
         self.outputs = ca.Function("outputs", args, [y], opts)
         self.offsets = np.cumsum([0] + [int(np.prod(s)) if s else 1
                                         for s in built.slot_shapes[: built.n_outputs]])
-        self._segments: dict[int, _Call] = {}
+        self._segments: dict[int, BufferedFunction] = {}
         self._integrators: dict[tuple, ca.Function] = {}
-        self._output_maps: dict[int, _Call] = {}
-        self._integrator_calls: dict[tuple, _Call] = {}
+        self._output_maps: dict[int, BufferedFunction] = {}
+        self._integrator_calls: dict[tuple, BufferedFunction] = {}
         self.compile_info: CompileInfo | None = None
         self._chunk_functions: dict[int, ca.Function] = {}
         if jit:
@@ -339,10 +339,10 @@ class CompiledDiagram:
             raise UntraceableBlockError(eng.locate_state(i).split("[")[0], (
                 f"its traced derivative differs from the numeric one at t = {t:g}"))
 
-    def segment(self, n: int) -> _Call:
+    def segment(self, n: int) -> BufferedFunction:
         """:meth:`segment_function` evaluated on buffers (see :meth:`run_segment`)."""
         if n not in self._segments:
-            self._segments[n] = _Call(self.segment_function(n))
+            self._segments[n] = BufferedFunction(self.segment_function(n))
         return self._segments[n]
 
     def segment_function(self, n: int) -> ca.Function:
@@ -388,7 +388,7 @@ class CompiledDiagram:
         xdu = self.discrete_values()
         key = (tau, rtol, atol)
         if key not in self._integrator_calls:
-            self._integrator_calls[key] = _Call(self.cvodes(tau, rtol, atol))
+            self._integrator_calls[key] = BufferedFunction(self.cvodes(tau, rtol, atol))
         call = self._integrator_calls[key]
         names = call.fn.name_in()
         values = [np.zeros(a.size) for a in call.args]
@@ -402,7 +402,7 @@ class CompiledDiagram:
         n = len(t_eval)
         xs = np.concatenate([x0.reshape(1, -1), xf.reshape(n - 1, self.engine.nx)])
         if n not in self._output_maps:
-            self._output_maps[n] = _Call(self._output_map(n))
+            self._output_maps[n] = BufferedFunction(self._output_map(n))
         ys = self._output_maps[n](t_eval, xs, xdu, self.p_value)[0].reshape(n, -1).copy()
         return xs, ys, xs[-1].copy()
 
@@ -445,28 +445,3 @@ class CompiledDiagram:
     def output_row(self, t: float, x: np.ndarray) -> np.ndarray:
         return np.asarray(self.outputs(t, x, self.discrete_values(), self.p_value),
                           dtype=float).ravel()
-
-
-class _Call:
-    """Evaluate a CasADi function on preallocated numpy buffers.
-
-    A plain call converts every argument through SWIG, which costs ~0.1 ms
-    for a few thousand numbers; ``Function.buffer`` reads and writes the
-    arrays in place.  The results are overwritten by the next call.
-    """
-
-    def __init__(self, fn: ca.Function):
-        self.fn = fn
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        self._buf, self._eval = fn.buffer()
-        for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self._buf.set_res(i, memoryview(r))
-
-    def __call__(self, *values: Any) -> list[np.ndarray]:
-        for arg, value in zip(self.args, values, strict=True):
-            arg[:] = np.ravel(value)
-        self._eval()
-        return self.res
