@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from .block import Continuous
-from .errors import BlockError
+from .errors import BlockError, as_block_error
 from .validation import policy_gain
 
 __all__ = ["Admittance", "PolicyAdmittance"]
@@ -339,10 +339,8 @@ class PolicyAdmittance(_DeviationModel):
                  name: str | None = None):
         super().__init__(name)
         block = self.name
-        try:
+        with as_block_error(block):
             K0 = policy_gain(K0)
-        except ValueError as exc:
-            raise BlockError(str(exc), block=block) from None
         n = K0.shape[0]
         if np.linalg.cond(K0[:, :n]) > 1e12:
             raise BlockError(f"parameter 'K0': its first block K1 = {K0[:, :n].tolist()} must "

@@ -33,17 +33,15 @@ from typing import Any
 import numpy as np
 
 from .block import Function, Hybrid
-from .errors import BlockError
+from .errors import BlockError, as_block_error
 from .validation import policy_gain, square_matrix
 
 __all__ = ["ADPLearner", "PolicyState"]
 
 
 def _weight(value: Any, n: int, what: str, block: str) -> np.ndarray:
-    try:
+    with as_block_error(block):
         return square_matrix(value, n, f"parameter '{what}'")
-    except ValueError as exc:
-        raise BlockError(str(exc), block=block) from None
 
 
 def _observer_filter(gains: Any, n: int, block: str) -> tuple[np.ndarray, ...]:
@@ -193,10 +191,8 @@ class ADPLearner(Hybrid):
                  name: str | None = None):
         super().__init__(name)
         block = self.name
-        try:
+        with as_block_error(block):
             K0 = policy_gain(K0)
-        except ValueError as exc:
-            raise BlockError(str(exc), block=block) from None
         n = K0.shape[0]
         Qn, Rn = _weight(Q, n, "Q", block), _weight(R, n, "R", block)
         if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) \

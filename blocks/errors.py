@@ -9,6 +9,8 @@ them, and from the built-in exception a Python user would expect
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 __all__ = [
@@ -18,6 +20,7 @@ __all__ = [
     "BlockError",
     "SimulationError",
     "WiringError",
+    "as_block_error",
 ]
 
 
@@ -100,3 +103,25 @@ class SimulationError(AdmittanceError, RuntimeError):
         self.port = port
         self.result = result
         super().__init__(message)
+
+
+@contextmanager
+def as_block_error(block: str | None) -> Iterator[None]:
+    """Re-raise a :class:`ValueError` of a shared check as a :class:`BlockError` naming ``block``.
+
+    Examples
+    --------
+    >>> from admittance.blocks.validation import policy_gain
+    >>> try:
+    ...     with as_block_error("admittance"):
+    ...         policy_gain([[1.0, 2.0, 3.0]])
+    ... except BlockError as exc:
+    ...     exc.block
+    'admittance'
+    """
+    try:
+        yield
+    except BlockError:
+        raise
+    except ValueError as exc:
+        raise BlockError(str(exc), block=block) from None

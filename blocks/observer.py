@@ -50,7 +50,7 @@ import control as ct
 import numpy as np
 
 from .block import Continuous
-from .errors import BlockError
+from .errors import BlockError, as_block_error
 from .robot import check_model, joint_vector
 from .robot_model import ArmModel
 from .validation import square_matrix
@@ -76,13 +76,8 @@ def _joint_count(n: Any) -> int:
     return int(n)
 
 
-def _matrix(value: Any, n: int, what: str) -> np.ndarray:
-    """A scalar (times I), a vector of n (a diagonal) or an n x n matrix, finite."""
-    return square_matrix(value, n, what)
-
-
 def _positive_definite(value: Any, n: int, what: str) -> np.ndarray:
-    arr = _matrix(value, n, what)
+    arr = square_matrix(value, n, what)
     scale = max(1.0, float(np.max(np.abs(arr))))
     if np.max(np.abs(arr - arr.T)) > 1e-12 * scale:
         raise ValueError(f"{what} must be symmetric, got {arr.tolist()}")
@@ -98,7 +93,7 @@ def _positive_definite(value: Any, n: int, what: str) -> np.ndarray:
 def _torque_model(A_tau: Any, n: int) -> np.ndarray:
     if A_tau is None:
         return np.zeros((n, n))
-    arr = _matrix(A_tau, n, "A_tau")
+    arr = square_matrix(A_tau, n, "A_tau")
     if np.any(arr) and np.any(np.linalg.eigvals(arr).real >= 0.0):
         raise ValueError(f"A_tau must be zero (a constant-torque model) or Hurwitz, e.g. a "
                          f"negative diagonal (eq. 15), but its eigenvalues are "
@@ -283,7 +278,7 @@ def gain_from_matrices(L1: Any, L2: Any, A_tau: Any = None, *, n: int | None = N
     if len(sizes) > 1:
         raise ValueError(f"L1, L2, A_tau and n imply different numbers of joints: {sorted(sizes)}")
     n = sizes.pop() if sizes else 1
-    L = np.vstack([_matrix(L1, n, "L1"), _matrix(L2, n, "L2")])
+    L = np.vstack([square_matrix(L1, n, "L1"), square_matrix(L2, n, "L2")])
     return _gain(L, _torque_model(A_tau, n))
 
 
@@ -422,10 +417,8 @@ class MomentumObserver(Continuous):
         """An observer with the ``lqe`` gain of natural frequency ``w_o`` [rad/s]
         (:func:`bandwidth_gain`: ``L1 = sqrt(2) w_o``, ``L2 = -w_o^2`` for ``A_tau = 0``)."""
         model = check_model(model, name or "momentumobserver")
-        try:
+        with as_block_error(name or "momentumobserver"):
             gain = bandwidth_gain(model.n, w_o, A_tau)
-        except ValueError as exc:
-            raise BlockError(str(exc), block=name or "momentumobserver") from None
         return cls(model, gain, p0=p0, tau0=tau0, name=name)
 
     @property

@@ -212,9 +212,9 @@ class CompiledDiagram:
         args = [self.t, self.x, self.xdu, self.p]
         # cse merges what blocks compute twice (a basis evaluated for two
         # outputs, the outputs and the first RK4 stage): ~20 % fewer instructions
-        opts = {"cse": True} if self.S is ca.SX else {}
-        self.rhs = ca.Function("rhs", args, [dx], opts)
-        self.outputs = ca.Function("outputs", args, [y], opts)
+        self._opts = {"cse": True} if self.S is ca.SX else {}
+        self.rhs = ca.Function("rhs", args, [dx], self._opts)
+        self.outputs = ca.Function("outputs", args, [y], self._opts)
         self.offsets = np.cumsum([0] + [int(np.prod(s)) if s else 1
                                         for s in built.slot_shapes[: built.n_outputs]])
         self._segments: dict[int, BufferedFunction] = {}
@@ -256,9 +256,8 @@ class CompiledDiagram:
         k3 = f(self.t + h / 2, self.x + h / 2 * k2, xdu, pp)
         k4 = f(self.t + h, self.x + h * k3, xdu, pp)
         x_next = self.x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        opts = {"cse": True} if self.S is ca.SX else {}
         return ca.Function("rk4_step", [self.x, self.t, h, xdu, pp],
-                           [x_next, self.outputs(self.t, self.x, xdu, pp)], opts)
+                           [x_next, self.outputs(self.t, self.x, xdu, pp)], self._opts)
 
     def _load_library(self, flags: tuple[str, ...]) -> None:
         """The step and one loop per chunk length from one C library (cached on disk).
