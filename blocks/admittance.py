@@ -32,20 +32,14 @@ import numpy as np
 
 from .block import Continuous
 from .errors import BlockError, as_block_error
-from .validation import policy_gain
+from .validation import finite_parameter, policy_gain
 
 __all__ = ["Admittance", "PolicyAdmittance"]
 
 
 def _square(value: Any, n: int | None, what: str, block: str) -> np.ndarray:
     """A scalar (``value * I``), a vector (diagonal) or an ``n x n`` matrix, finite."""
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise BlockError(f"parameter '{what}' must be a real scalar, vector or matrix, got "
-                         f"{value!r}", block=block) from None
-    if not np.all(np.isfinite(arr)):
-        raise BlockError(f"parameter '{what}' has non-finite entries: {arr}", block=block)
+    arr = finite_parameter(value, what, block, "a real scalar, vector or matrix")
     if arr.ndim == 0:
         return arr * np.eye(2 if n is None else n)
     if arr.ndim == 1 and (n is None or arr.shape == (n,)):

@@ -25,6 +25,7 @@ from .block import Function
 from .errors import BlockError
 from .robot import check_model, joint_vector
 from .robot_model import ArmModel
+from .validation import finite_parameter
 
 __all__ = ["CartesianWall", "JointDampingStiffness", "JointMassDampingStiffness"]
 
@@ -60,13 +61,7 @@ def _coefficient(value: Any, n: int, what: str, block: str, *, symmetric: bool) 
     diagonals must be ``>= 0``; a full matrix must have a positive semidefinite
     symmetric part (and be symmetric if ``symmetric``).
     """
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise BlockError(f"parameter '{what}' must be a real scalar, vector or matrix, "
-                         f"got {value!r}", block=block) from None
-    if not np.all(np.isfinite(arr)):
-        raise BlockError(f"parameter '{what}' has non-finite entries: {arr}", block=block)
+    arr = finite_parameter(value, what, block, "a real scalar, vector or matrix")
     if arr.ndim <= 1:
         if arr.shape not in ((), (n,)):
             raise BlockError(f"parameter '{what}' has shape {arr.shape}, expected a scalar, "

@@ -8,19 +8,9 @@ import numpy as np
 
 from .block import Function
 from .errors import BlockError
+from .validation import finite_parameter
 
 __all__ = ["ExplorationNoise"]
-
-
-def _finite(value: Any, what: str, block: str) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise BlockError(f"parameter '{what}' must be real numbers, got {value!r}",
-                         block=block) from None
-    if not np.all(np.isfinite(arr)):
-        raise BlockError(f"parameter '{what}' has non-finite entries: {arr}", block=block)
-    return arr
 
 
 class ExplorationNoise(Function):
@@ -109,18 +99,19 @@ class ExplorationNoise(Function):
             count = int(terms) if amplitudes is None else np.size(amplitudes)
             freq = np.arange(1.0, count + 1.0)
         else:
-            freq = _finite(frequencies, "frequencies", block).reshape(-1)
+            freq = finite_parameter(frequencies, "frequencies", block).reshape(-1)
             if freq.size == 0 or np.any(freq < 0):
                 raise BlockError(f"parameter 'frequencies' must be a non-empty vector of "
                                  f"frequencies >= 0 [rad/s], got {freq}", block=block)
         if amplitudes is None:
-            amp = float(_finite(amplitude, "amplitude", block)) / np.arange(1.0, freq.size + 1)
+            amp = (float(finite_parameter(amplitude, "amplitude", block))
+                   / np.arange(1.0, freq.size + 1))
         else:
-            amp = _finite(amplitudes, "amplitudes", block).reshape(-1)
+            amp = finite_parameter(amplitudes, "amplitudes", block).reshape(-1)
             if amp.size != freq.size:
                 raise BlockError(f"parameter 'amplitudes' has {amp.size} entries but there "
                                  f"are {freq.size} frequencies", block=block)
-        ph = _finite(phases, "phases", block)
+        ph = finite_parameter(phases, "phases", block)
         try:
             ph = np.broadcast_to(ph, (int(n), freq.size)).copy()
         except ValueError:

@@ -9,21 +9,16 @@ import numpy as np
 
 from .block import Source
 from .errors import BlockError
+from .validation import finite_parameter
 
 __all__ = ["DesiredTrajectory"]
 
 
 def _vector(value: Any, what: str, block: str) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise BlockError(f"parameter '{what}' must be a real scalar or vector, got {value!r}",
-                         block=block) from None
+    arr = finite_parameter(value, what, block, "a real scalar or vector")
     if arr.ndim > 1:
         raise BlockError(f"parameter '{what}' must be a scalar or a vector, got shape "
                          f"{arr.shape}", block=block)
-    if not np.all(np.isfinite(arr)):
-        raise BlockError(f"parameter '{what}' has non-finite entries: {arr}", block=block)
     return arr
 
 

@@ -6,7 +6,29 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["policy_gain", "square_matrix"]
+from .errors import BlockError
+
+__all__ = ["finite_parameter", "policy_gain", "square_matrix"]
+
+
+def finite_parameter(value: Any, what: str, block: str | None,
+                     expected: str = "real numbers") -> np.ndarray:
+    """A block parameter as a finite float array; a :class:`BlockError` naming the
+    block and parameter otherwise (``expected`` says what was wanted).
+
+    Examples
+    --------
+    >>> finite_parameter([1, 2], "decay", "desired")
+    array([1., 2.])
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise BlockError(f"parameter '{what}' must be {expected}, got {value!r}",
+                         block=block) from None
+    if not np.all(np.isfinite(arr)):
+        raise BlockError(f"parameter '{what}' has non-finite entries: {arr}", block=block)
+    return arr
 
 
 def square_matrix(value: Any, n: int, what: str) -> np.ndarray:
