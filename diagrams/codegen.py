@@ -187,22 +187,18 @@ def load_library(key: str, source: Callable[[], str], name: str, names: Sequence
     CompilerError
         No compiler, a failed compile, or a library that does not load.
     """
-    info = cached_library(key, source, name, flags=flags, directory=directory)
-    try:
-        return {n: ca.external(n, str(info.library)) for n in names}, info
-    except RuntimeError as exc:
-        if not info.cached:
-            raise CompilerError(f"the library {info.library} does not load: {exc}") from exc
+    while True:
+        info = cached_library(key, source, name, flags=flags, directory=directory)
         try:
-            info.library.unlink()
-        except OSError as err:
-            raise CompilerError(f"the cached library {info.library} does not load ({exc}) "
-                                f"and cannot be removed: {err}") from err
-    info = cached_library(key, source, name, flags=flags, directory=directory)
-    try:
-        return {n: ca.external(n, str(info.library)) for n in names}, info
-    except RuntimeError as exc:
-        raise CompilerError(f"the library {info.library} does not load: {exc}") from exc
+            return {n: ca.external(n, str(info.library)) for n in names}, info
+        except RuntimeError as exc:
+            if not info.cached:  # just compiled here, and still does not load
+                raise CompilerError(f"the library {info.library} does not load: {exc}") from exc
+            try:
+                info.library.unlink()  # the next pass compiles it again
+            except OSError as err:
+                raise CompilerError(f"the cached library {info.library} does not load "
+                                    f"({exc}) and cannot be removed: {err}") from err
 
 
 def compile_functions(functions: Sequence[ca.Function], name: str, *,
