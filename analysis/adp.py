@@ -64,7 +64,7 @@ Learn the LQR gain of the paper's scalar environment from exact data:
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -301,6 +301,12 @@ class PolicyIterate:
         ``||P_k - P_{k-1}||`` (Frobenius); ``inf`` at ``k = 0``.
     condition : float
         Condition number of the column-scaled ``Theta_k``.
+    residual : float
+        ``||Theta_k u - Xi_k|| / ||Xi_k||`` of the least-squares solution
+        ``u``: how far the data are from satisfying eq. (32) exactly.  Data
+        of a linear system integrated accurately give ~1e-10 or less; a
+        large residual means the data do not come from the linear model
+        (integration error, a transient the model does not contain).
 
     Unpacking gives ``P, K = iterate``.
     """
@@ -311,6 +317,7 @@ class PolicyIterate:
     K: np.ndarray
     change: float
     condition: float
+    residual: float = 0.0
 
     def __iter__(self) -> Iterator[np.ndarray]:
         return iter((self.P, self.K))
@@ -332,6 +339,10 @@ class PolicyIterationResult:
         ``rank([I_xixi, I_xiu])`` and ``m (m + 1) / 2 + m r`` (eq. 30).
     condition : float
         Largest condition number of the column-scaled ``Theta_k`` over the steps.
+    residual : float
+        The last step's relative least-squares residual (:class:`PolicyIterate`).
+    removed : int
+        Directions of the data spent on removing ``nuisance`` (0 without).
     """
 
     iterations: list[PolicyIterate] = field(repr=False)
@@ -341,6 +352,8 @@ class PolicyIterationResult:
     rank: int
     rank_needed: int
     condition: float
+    residual: float = 0.0
+    removed: int = 0
 
     @property
     def n_iter(self) -> int:
@@ -351,7 +364,8 @@ class PolicyIterationResult:
 def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K0: Any, *,
                      max_iter: int = 30, tol: float = 1e-12,
                      rank_tol: float = RANK_TOLERANCE,
-                     cond_warn: float = CONDITION_WARNING) -> PolicyIterationResult:
+                     cond_warn: float = CONDITION_WARNING,
+                     nuisance: Any = None) -> PolicyIterationResult:
     """Off-policy policy iteration on measured data (Algorithm 1, eqs. 29-32).
 
     Parameters
@@ -378,6 +392,16 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
         Warn (:class:`IllConditionedDataWarning`, once) when a step's
         column-scaled ``Theta_k`` has a condition number above this
         (:data:`CONDITION_WARNING`).
+    nuisance
+        Optional ``(l, q)`` data columns whose coefficients are unknown and
+        not wanted: every equation of eq. (32) may contain an unknown
+        combination of them.  They are projected out (every equation is
+        replaced by its component orthogonal to their span) before the rank
+        check and every solve, which costs up to ``q`` of the ``l`` rows.
+        The ADP learner uses this to remove the free response of its
+        observer-matched filter and of the observer (see
+        :meth:`admittance.blocks.ADPLearner.free_response_data`), so that data
+        taken during the observer's start-up transient are exact.
 
     Returns
     -------
@@ -427,13 +451,20 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
     if not tol > 0:
         raise ValueError(f"tol = {tol!r} must be positive")
     dxx, Ixx, Ixu = _check_data(delta_xixi, I_xixi, I_xiu, m, r)
+    project, removed = _nuisance_projector(nuisance, dxx.shape[0])
+    if removed:
+        dxx, Ixx, Ixu = project(dxx), project(Ixx), project(Ixu)
 
     n_p = m * (m + 1) // 2
     needed = n_p + m * r
     rank = excitation_rank(Ixx, Ixu, rank_tol=rank_tol)
     if rank < needed:
-        raise RankDeficientDataError(_rank_message(rank, needed, dxx.shape[0], m, r),
-                                     rank, needed)
+        message = _rank_message(rank, needed, dxx.shape[0], m, r)
+        if removed:
+            message += (f" ({removed} of the {dxx.shape[0]} rows were spent on removing the "
+                        "observer's start-up transient from the data: start the data later, "
+                        "after a few observer time constants, or collect more intervals)")
+        raise RankDeficientDataError(message, rank, needed)
 
     iterations: list[PolicyIterate] = []
     P_prev: np.ndarray | None = None
@@ -454,16 +485,43 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
                 "or episodes whose desired offsets are not (nearly) collinear",
                 IllConditionedDataWarning, stacklevel=2)
         solution = np.linalg.lstsq(scaled, Xi, rcond=None)[0] / s
+        size = float(np.linalg.norm(Xi))
+        residual = float(np.linalg.norm(Theta @ solution - Xi) / size) if size > 0 else 0.0
         P = unhalf_vec(solution[:n_p], m)
         K_next = solution[n_p:].reshape(r, m, order="F")
         change = float("inf") if P_prev is None else float(np.linalg.norm(P - P_prev))
-        iterations.append(PolicyIterate(k, K, P, K_next, change, condition))
+        iterations.append(PolicyIterate(k, K, P, K_next, change, condition, residual))
         K, P_prev = K_next, P
         if change < tol:
             reason = "converged"
             break
     return PolicyIterationResult(iterations, iterations[-1].P, iterations[-1].K, reason,
-                                 rank, needed, max(it.condition for it in iterations))
+                                 rank, needed, max(it.condition for it in iterations),
+                                 iterations[-1].residual, removed)
+
+
+#: Directions of the nuisance columns below this fraction of their largest singular
+#: value are numerically zero (repeated observer modes make exact duplicates).
+NUISANCE_TOLERANCE = 1e-11
+
+
+def _nuisance_projector(nuisance: Any, rows: int) -> tuple[Callable[[np.ndarray], np.ndarray],
+                                                            int]:
+    """``(project, q)``: ``project(X)`` removes from ``X``'s columns their part in the span
+    of ``nuisance``'s columns (``q`` directions); ``q = 0`` when there is nothing to remove."""
+    if nuisance is None:
+        return (lambda X: X), 0
+    N = np.asarray(nuisance, dtype=float)
+    if N.ndim != 2 or N.shape[0] != rows:
+        raise ValueError(f"nuisance has shape {N.shape}; it must be ({rows}, q): one row per "
+                         "interval")
+    if not np.all(np.isfinite(N)):
+        raise ValueError("nuisance has non-finite entries")
+    if N.size == 0 or not np.any(N):
+        return (lambda X: X), 0
+    U, sv, _ = np.linalg.svd(N, full_matrices=False)
+    U = U[:, sv > NUISANCE_TOLERANCE * sv[0]]
+    return (lambda X: X - U @ (U.T @ X)), U.shape[1]
 
 
 def _rank_message(rank: int, needed: int, l: int, m: int, r: int) -> str:

@@ -47,13 +47,12 @@ from admittance.blocks import DesiredTrajectory, Robot
 from admittance.diagrams import Diagram, SimulationResult, simulate
 from admittance.diagrams.fig2 import fig2_diagram, inner_loop_controller, scenario_model
 
-from .adp import policy_iteration
 from .lqr import LQRSolution, environment_lqr, policy_cost
 from .scenario import Scenario, default_scenario, parse_scenario
 
 __all__ = ["LearningStudy", "Reproduction", "ReproductionError", "TrackingStudy",
            "quick_scenario", "reproduce", "run_learning", "run_tracking", "tracking_diagram",
-           "write_report"]
+           "value_tag", "write_report"]
 
 Progress = Callable[[str], None] | None
 
@@ -66,6 +65,23 @@ class ReproductionError(RuntimeError):
         text = str(cause)
         text = text if len(text) <= 400 else text[:400] + " ..."  # state dumps are long
         super().__init__(f"{step} failed: {type(cause).__name__}: {text}")
+
+
+def value_tag(value: float) -> str:
+    """A number as text fit for block, diagram and file names: ``0.5 -> "0p5"``.
+
+    The shortest text that reads back as the same float (so two different
+    weights never share a name), with ``.`` as ``p``, ``-`` as ``m`` and the
+    exponent's ``+`` dropped.
+
+    Examples
+    --------
+    >>> [value_tag(q) for q in (1.0, 0.5, 1e-05, 2e6, 2.5e-300)]
+    ['1', '0p5', '1em05', '2000000', '2p5em300']
+    """
+    text = repr(float(value))
+    text = text[:-2] if text.endswith(".0") else text
+    return text.replace(".", "p").replace("-", "m").replace("+", "")
 
 
 def quick_scenario(scenario: Scenario | None = None) -> Scenario:
@@ -140,8 +156,10 @@ class LearningStudy:
         The learning run and the run with the admittance fixed at ``K*``.
     xi0 : numpy.ndarray
         ``xi(0) = [q~(0); q~_d(0)]`` (the arm starts on the desired trajectory).
-    rank, reason : list
-        Per joint: rank of the data and why the iteration stopped.
+    rank, reason, residual : list
+        Per joint: rank of the data, why the iteration stopped, and the last
+        step's relative least-squares residual (how exactly the data satisfy
+        the linear model; :class:`~admittance.analysis.adp.PolicyIterate`).
     """
 
     Q: float
@@ -155,6 +173,7 @@ class LearningStudy:
     xi0: np.ndarray = field(repr=False)
     rank: list[int] = field(default_factory=list)
     reason: list[str] = field(default_factory=list)
+    residual: list[float] = field(default_factory=list)
 
     @property
     def K_error(self) -> float:
@@ -198,7 +217,7 @@ def run_learning(scenario: Scenario, Q: float, *, reference: bool = True) -> Lea
     lr = scenario["learning"]
     t_final = lr["start"] + lr["interval"] * lr["intervals"] + \
         scenario.get("durations.after_learning")
-    d = fig2_diagram(scenario, Q, name=f"fig2_Q{Q:g}")
+    d = fig2_diagram(scenario, Q, name=f"fig2_Q{value_tag(Q)}")
     res = _simulate(scenario, d, t_final)
     learner = d["learner"]
     xd = res.states["learner:discrete"][-1]
@@ -208,10 +227,7 @@ def run_learning(scenario: Scenario, Q: float, *, reference: bool = True) -> Lea
     sol = _lqr(scenario, Q)
     n = scenario.n_joints
     groups = learner.groups
-    runs = []
-    for g, data in enumerate(learner.data(xd)):
-        Qbar, Rg, K0g = learner.group_weights(g)
-        runs.append(policy_iteration(*data, Qbar, Rg, K0g))
+    runs = learner.policy_iterations(xd)
     iterations = []
     for k in range(max(r.n_iter for r in runs)):
         steps = [r.iterations[min(k, r.n_iter - 1)] for r in runs]
@@ -229,11 +245,12 @@ def run_learning(scenario: Scenario, Q: float, *, reference: bool = True) -> Lea
     ref = None
     if reference:
         ref = _simulate(scenario, fig2_diagram(scenario, Q, learn=False, K=sol.K,
-                                               name=f"fig2_lqr_Q{Q:g}"), t_final)
+                                               name=f"fig2_lqr_Q{value_tag(Q)}"), t_final)
     amplitude = np.asarray(scenario.get("desired.amplitude"))
     return LearningStudy(float(Q), scenario.get("cost.R"), sol, state["K"], P, iterations,
                          res, ref, np.concatenate([amplitude, amplitude]),
-                         [r.rank for r in runs], [r.reason for r in runs])
+                         [r.rank for r in runs], [r.reason for r in runs],
+                         [r.residual for r in runs])
 
 
 def running_cost(result: SimulationResult, Q: float, R: float) -> np.ndarray:
@@ -335,6 +352,7 @@ def _learning_json(st: LearningStudy) -> dict[str, Any]:
                     "eigenvalues": [[z.real, z.imag] for z in st.lqr.eigenvalues]},
             "adp": {"K": mat(st.K), "P": mat(st.P), "K_error": st.K_error,
                     "P_error": st.P_error, "rank": st.rank, "reason": st.reason,
+                    "residual": st.residual,
                     "iterations": [{k: (mat(v) if isinstance(v, np.ndarray) else v)
                                     for k, v in it.items()} for it in st.iterations]},
             "cost": {"lqr": st.cost(st.lqr.K), "adp": st.cost(st.K), "xi0": st.xi0,

@@ -16,7 +16,7 @@ import numpy as np
 
 from admittance.diagrams.fig2 import fig2_diagram, scenario_model
 
-from .reproduce import LearningStudy, Progress, Reproduction, _step, running_cost
+from .reproduce import LearningStudy, Progress, Reproduction, _step, running_cost, value_tag
 
 __all__ = ["PAPER", "comparison_rows", "report_html", "write_report"]
 
@@ -71,7 +71,7 @@ def _figures(rep: Reproduction) -> list[tuple[str, str, bytes]]:
             return None if first is None else first + k
 
         tag = f"Q = {st.Q:g} and R = {st.R:g}"
-        stem = "" if first is not None else f"learning_Q{st.Q:g}_"
+        stem = "" if first is not None else f"learning_Q{value_tag(st.Q)}_"
         r, ref = st.result, st.reference
         t_switch = r.t[np.argmax(r["learner.learned"] > 0.5)]
         fig, axes = joints(f"Desired trajectory q_d and reference trajectory q_r, {tag}",

@@ -24,6 +24,23 @@ the data are consistent; without it the learned ``K`` is off by about
 ``0.9 / w_o`` per joint (design notes, section 8).  The learner does this by
 default whenever it is given the observer's gains; ``match_observer=False``
 keeps the raw path.
+
+The start-up transient
+----------------------
+The filtered signals satisfy the environment law exactly only up to free
+responses: the observer starts from its own initial estimate (``tau_hat = 0``
+while the arm may already press on the environment) and the filter from
+zero.  Whatever those initial values, the mismatch they leave in the data
+lies in the span of the filter's own modes (the observer's error dynamics,
+``exp(F t)`` with ``F = [[-L1, I], [L2, A_tau]]``), which the learner knows.
+When the data start before those modes have died out (``start`` within
+about ``40 / sigma`` of the run's start, ``sigma`` the modes' slowest decay
+rate: 0.28 s at ``w_o = 200`` rad/s), the learner also integrates the mode
+functions times ``xi`` over every interval, and the policy iteration projects
+those columns out of its equations (``nuisance`` of
+:func:`~admittance.analysis.adp.policy_iteration`): data taken during the
+transient, from ``t = 0`` on, then give the exact gain, at the price of up to
+``4 n`` rows per joint of the data.
 """
 
 from __future__ import annotations
@@ -36,7 +53,11 @@ from .block import Function, Hybrid
 from .errors import BlockError, as_block_error
 from .validation import policy_gain, square_matrix
 
-__all__ = ["ADPLearner", "PolicyState"]
+__all__ = ["FREE_RESPONSE_DECAYS", "ADPLearner", "PolicyState"]
+
+#: The learner removes the start-up free response when ``decay * start`` is below this
+#: (``exp(-40) = 4e-18``: later, the transient is below rounding in the data).
+FREE_RESPONSE_DECAYS = 40.0
 
 
 def _weight(value: Any, n: int, what: str, block: str) -> np.ndarray:
@@ -140,6 +161,12 @@ class ADPLearner(Hybrid):
         Filter ``xi`` through the observer's true-to-estimate transfer
         before forming the data (default ``True``; without an ``observer``
         there is nothing to match and the data are raw).
+    free_response : bool, optional
+        Remove the start-up transient's free response from the data (module
+        documentation).  Default (``None``): when filtering and ``start`` is
+        within ``40 / sigma`` of the start, i.e. when that transient is still
+        above ~1e-17 of its size at the first boundary.  Needs
+        ``match_observer`` with an ``observer``.
     max_iter, tol : optional
         Passed to :func:`~admittance.analysis.adp.policy_iteration`.
     name : str, optional
@@ -187,8 +214,8 @@ class ADPLearner(Hybrid):
 
     def __init__(self, K0: Any, Q: Any, R: Any, interval: float, intervals: int, *,
                  start: float = 0.0, decoupled: bool = True, observer: Any = None,
-                 match_observer: bool = True, max_iter: int = 30, tol: float = 1e-12,
-                 name: str | None = None):
+                 match_observer: bool = True, free_response: bool | None = None,
+                 max_iter: int = 30, tol: float = 1e-12, name: str | None = None):
         super().__init__(name)
         block = self.name
         with as_block_error(block):
@@ -213,6 +240,11 @@ class ADPLearner(Hybrid):
         self._u_index = np.array([b for _, b in groups])
         mg, rg, G, m = len(groups[0][0]), len(groups[0][1]), len(groups), 2 * n
         self._sizes = (G, int(intervals), mg, rg)
+        start = float(start)
+        if not (np.isfinite(start) and start >= 0):
+            raise BlockError(f"parameter 'start' must be a finite time >= 0 [s], got {start!r}",
+                             block=block)
+        nz = 0
         if match_observer and observer is not None:
             L1, L2, A_tau = _observer_filter(observer, n, block)
             eye = np.eye(2)  # the same filter on q~ and on q~_d
@@ -220,15 +252,30 @@ class ADPLearner(Hybrid):
             self.add_parameter("L1", np.kron(eye, L1))
             self.add_parameter("L2", np.kron(eye, L2))
             self.add_parameter("A_tau", np.kron(eye, A_tau))
+            F = np.block([[-L1, np.eye(n)], [L2, A_tau]])  # the observer's error dynamics
+            decay = float(-np.max(np.real(np.linalg.eigvals(F))))
+            if free_response is None:
+                free_response = not decay > 0 or decay * start < FREE_RESPONSE_DECAYS
+            if free_response:
+                nz = 2 * n
+                self.add_parameter("F", F)
         else:
             self._filtered = False
+            if free_response:
+                raise BlockError("free_response=True removes the observer's transient from "
+                                 "observer-matched data: give the observer and keep "
+                                 "match_observer=True", block=block)
+        self._nz = nz
         nf = 2 * m if self._filtered else 0
-        self._x_slices = (slice(0, nf), slice(nf, nf + G * mg * mg),
-                          slice(nf + G * mg * mg, nf + G * mg * (mg + rg)))
+        nxx, nxu, nzx = G * mg * mg, G * mg * rg, G * nz * mg
+        self._x_slices = (slice(0, nf), slice(nf, nf + nz),
+                          slice(nf + nz, nf + nz + nxx),
+                          slice(nf + nz + nxx, nf + nz + nxx + nxu),
+                          slice(nf + nz + nxx + nxu, nf + nz + nxx + nxu + nzx))
         # discrete state: rows, xi at the last boundary, counters, K, results
         sizes = {"delta": G * intervals * mg * mg, "I_xixi": G * intervals * mg * mg,
-                 "I_xiu": G * intervals * mg * rg, "xi_last": m, "count": 1, "started": 1,
-                 "episodes": 1,
+                 "I_xiu": G * intervals * mg * rg, "I_zxi": G * intervals * nz * mg,
+                 "xi_last": m, "count": 1, "started": 1, "episodes": 1,
                  "K": n * m, "learned": 1, "rank": 1, "iterations": 1}
         self._layout, offset = {}, 0
         for key, size in sizes.items():
@@ -246,7 +293,11 @@ class ADPLearner(Hybrid):
                         feedthrough=())
         self.add_output("xi_data", m, unit="rad", description="xi the data are formed from",
                         feedthrough=() if self._filtered else ("xi",))
-        self.declare_state(nf + G * mg * (mg + rg), 0.0)
+        x0 = np.zeros(nf + nz + nxx + nxu + nzx)
+        # the mode generator z' = F z starts from a fixed generic vector, so that its
+        # entries span every mode of F (no entry of it is an eigenvector's)
+        x0[self._x_slices[1]] = np.random.default_rng(20180101).uniform(0.5, 1.5, nz)
+        self.declare_state(x0.size, x0)
         self.declare_discrete_state(offset, xd0)
         self.declare_sampling(period=float(interval), offset=float(start))
         self.add_parameter("K0", K0)
@@ -274,6 +325,7 @@ class ADPLearner(Hybrid):
         out["delta"] = out["delta"].reshape(G, l, mg * mg)
         out["I_xixi"] = out["I_xixi"].reshape(G, l, mg * mg)
         out["I_xiu"] = out["I_xiu"].reshape(G, l, mg * rg)
+        out["I_zxi"] = out["I_zxi"].reshape(G, l, self._nz * mg)
         out["K"] = out["K"].reshape(self._n, 2 * self._n)
         for key in ("count", "started", "episodes", "learned", "rank", "iterations"):
             out[key] = out[key][0]
@@ -285,6 +337,32 @@ class ADPLearner(Hybrid):
         k = int(min(d["count"], self._sizes[1]))
         return [(d["delta"][g, :k], d["I_xixi"][g, :k], d["I_xiu"][g, :k])
                 for g in range(self._sizes[0])]
+
+    def free_response_data(self, xd: Any) -> list[np.ndarray | None]:
+        """Per group, the rows of ``int z xi_g`` (the free-response columns), or ``None``.
+
+        ``z`` are the observer modes' functions (module documentation); the
+        policy iteration takes them as ``nuisance``.  ``None`` for every group
+        when the learner does not remove the free response.
+        """
+        if not self._nz:
+            return [None] * self._sizes[0]
+        d = self.unpack(xd)
+        k = int(min(d["count"], self._sizes[1]))
+        return [d["I_zxi"][g, :k] for g in range(self._sizes[0])]
+
+    def policy_iterations(self, xd: Any) -> list[Any]:
+        """Algorithm 1 on the data stored in ``xd``, per group
+        (:class:`~admittance.analysis.adp.PolicyIterationResult` each)."""
+        from admittance.analysis.adp import policy_iteration
+
+        p = self.params
+        out = []
+        for g, (data, nuisance) in enumerate(zip(self.data(xd), self.free_response_data(xd))):
+            Qbar, Rg, K0g = self.group_weights(g)
+            out.append(policy_iteration(*data, Qbar, Rg, K0g, max_iter=p["max_iter"],
+                                        tol=p["tol"], nuisance=nuisance))
+        return out
 
     def next_episode(self, xd: Any) -> np.ndarray:
         """The discrete state to start another episode from: rows kept, boundary forgotten.
@@ -350,7 +428,18 @@ class ADPLearner(Hybrid):
         # the observer's error dynamics, driven by xi instead of tau_ext
         de = -p.L1 @ e + y - xi_in
         dy = p.A_tau @ y + p.L2 @ e
-        return xp.concatenate((de, dy, dxx, dxu))
+        if not self._nz:
+            return xp.concatenate((de, dy, dxx, dxu))
+        z = x[self._x_slices[1]]
+        return xp.concatenate((de, dy, p.F @ z, dxx, dxu, self._zxi(z, xi, xp)))
+
+    def _zxi(self, z: Any, xi: Any, xp: Any) -> Any:
+        """Per group ``kron(z, xi_g)``, concatenated (the free-response columns)."""
+        if xp is not np:
+            import casadi as ca
+
+            return ca.vertcat(*[ca.kron(z, xi[[int(i) for i in a]]) for a in self._xi_index])
+        return (z[None, :, None] * xi[self._xi_index][:, None, :]).reshape(-1)
 
     def update(self, t, x, xd, u, p, xp):
         self._numpy_only(xp)
@@ -363,9 +452,12 @@ class ADPLearner(Hybrid):
         new = xd.copy()  # a fresh array: the state passed in is not written
         if store:
             k = int(count)
-            _, s_xx, s_xu = self._x_slices
+            _, _, s_xx, s_xu, s_zx = self._x_slices
             for key, row, width in (("delta", kxx_now - kxx_last, mg * mg),
-                                    ("I_xixi", x[s_xx], mg * mg), ("I_xiu", x[s_xu], mg * rg)):
+                                    ("I_xixi", x[s_xx], mg * mg), ("I_xiu", x[s_xu], mg * rg),
+                                    ("I_zxi", x[s_zx], self._nz * mg)):
+                if not width:
+                    continue
                 rows = new[lay[key]].reshape(G, l, width)
                 rows[:, k, :] = row.reshape(G, width)
                 new[lay[key]] = rows.reshape(-1)
@@ -376,7 +468,7 @@ class ADPLearner(Hybrid):
         if store and count + 1 == l and xd[lay["learned"]][0] == 0:
             new = self._learn(new, p)
         x_new = x.copy()
-        x_new[self._x_slices[0].stop:] = 0.0  # reset the integrals, keep the filter
+        x_new[self._x_slices[2].start:] = 0.0  # reset the integrals, keep filter and modes
         return x_new, new
 
     def _learn(self, xd: np.ndarray, p: Any) -> np.ndarray:
@@ -385,11 +477,12 @@ class ADPLearner(Hybrid):
         lay, n = self._layout, self._n
         K = xd[lay["K"]].reshape(n, 2 * n).copy()
         ranks, iterations = [], []
-        for g, (delta, Ixx, Ixu) in enumerate(self.data(xd)):
+        for g, ((delta, Ixx, Ixu), nuisance) in enumerate(zip(self.data(xd),
+                                                              self.free_response_data(xd))):
             Qbar, Rg, K0g = self.group_weights(g)
             try:
                 res = policy_iteration(delta, Ixx, Ixu, Qbar, Rg, K0g, max_iter=p.max_iter,
-                                       tol=p.tol)
+                                       tol=p.tol, nuisance=nuisance)
             except RankDeficientDataError as exc:
                 advice = self._rank_advice(g, exc, xd[lay["episodes"]][0])
                 raise BlockError(advice, block=self.name) from exc

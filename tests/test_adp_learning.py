@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from admittance.analysis.adp import exploration_noise, linear_system_data
+from admittance.analysis.adp import exploration_noise, linear_system_data, policy_iteration
 from admittance.analysis.adp_studies import (
     environment_diagram,
     learn_environment,
@@ -204,8 +204,18 @@ def test_learner_construction_errors_and_state_helpers():
         ADPLearner(K0, 1.0, 1.0, 0.05, 0)
     with pytest.raises(BlockError, match="observer"):
         ADPLearner(K0, 1.0, 1.0, 0.05, 10, observer="fast")
-    learner = ADPLearner(K0, 1.0, 1.0, 0.05, 10, observer=(100.0, -5000.0))
+    learner = ADPLearner(K0, 1.0, 1.0, 0.05, 10, observer=(100.0, -5000.0),
+                         free_response=False)
     assert learner.state_shape == (8 + 2 * 6,)  # filter (2 per xi entry) + 2 x (4 + 2)
+    # data from t = 0: also the 2n mode functions and, per joint, int z xi_g (2n x 2)
+    with_modes = ADPLearner(K0, 1.0, 1.0, 0.05, 10, observer=(100.0, -5000.0))
+    assert with_modes.state_shape == (8 + 4 + 2 * 6 + 2 * 8,)
+    late = ADPLearner(K0, 1.0, 1.0, 0.05, 10, observer=(100.0, -5000.0), start=0.9)
+    assert late.state_shape == learner.state_shape  # modes decay as exp(-50 t): 45 > 40
+    with pytest.raises(BlockError, match="free_response"):
+        ADPLearner(K0, 1.0, 1.0, 0.05, 10, free_response=True)
+    with pytest.raises(BlockError, match="start"):
+        ADPLearner(K0, 1.0, 1.0, 0.05, 10, start=-1.0)
     assert [list(x) for x, _ in learner.groups] == [[0, 2], [1, 3]]
     xd = learner.initial_discrete.copy()
     xd[learner._layout["started"]] = 1.0
@@ -214,3 +224,56 @@ def test_learner_construction_errors_and_state_helpers():
     st = PolicyState([0.3, 0.0])
     ev = evaluate_block(st, inputs={"q": [0.4, 0.1], "q_d": [0.5, 0.3]})
     np.testing.assert_allclose(ev["xi"], [0.1, 0.1, 0.2, 0.3], atol=1e-15)
+
+
+def test_data_from_t0_learn_the_exact_gain_once_the_free_response_is_removed():
+    """Learning from t = 0, during the observer's start-up transient (tau_hat(0) = 0 while
+    the arm already presses on the environment): with the free response projected out
+    the gain is exact to RK4's error; the same data without the projection are off by
+    ~0.1 (the issue measured 0.41 with 100 intervals)."""
+    from admittance.analysis.lqr import environment_lqr
+    from admittance.analysis.scenario import parse_scenario
+    from admittance.diagrams.fig2 import fig2_diagram
+
+    s = parse_scenario({"learning": {"start": 0.0, "intervals": 20, "interval": 0.05},
+                        "cost": {"Q": 1.0}})
+    d = fig2_diagram(s, 1.0)
+    learner = d["learner"]
+    res = simulate(d, 1.0 + 1e-9, dt=1e-3, log_every=50)
+    xd = res.states["learner:discrete"][-1]
+    K_star = environment_lqr(0.01, 1.0, -np.eye(2), 1.0, 1.0, n=2).K
+
+    def assemble(runs):
+        K = np.zeros_like(K_star)
+        for (xi_idx, u_idx), r in zip(learner.groups, runs):
+            K[np.ix_(u_idx, xi_idx)] = r.K
+        return K
+
+    runs = learner.policy_iterations(xd)
+    exact = np.linalg.norm(assemble(runs) - K_star)
+    raw = [policy_iteration(*data, *learner.group_weights(g))
+           for g, data in enumerate(learner.data(xd))]
+    spoiled = np.linalg.norm(assemble(raw) - K_star)
+    print(f"start = 0: ||K - K*|| = {exact:.3g} (residuals {[r.residual for r in runs]}, "
+          f"{runs[0].removed} directions removed); without the projection {spoiled:.3g}")
+    assert exact < 1e-6 and max(r.residual for r in runs) < 1e-9
+    assert np.allclose(learner.unpack(xd)["K"], assemble(runs), atol=1e-12)  # what it switched to
+    assert spoiled > 1e-2 and min(r.residual for r in raw) > 1e-5
+
+
+def test_nuisance_columns_are_projected_out_exactly():
+    """Synthetic: exact data of x' = -x + u plus an unknown multiple of two decaying
+    columns in every equation; the projection recovers the LQR gain to rounding."""
+    rng = np.random.default_rng(3)
+    times = np.linspace(0.0, 3.0, 31)
+    dxx, Ixx, Ixu = linear_system_data([[-1.0]], [[1.0]], [[0.3]], [0.0], times,
+                                       lambda t: [0.2 * np.sin(2.0 * t) + 0.1 * np.sin(5 * t)])
+    N = np.column_stack([np.exp(-3.0 * times[:-1]), times[:-1] * np.exp(-3.0 * times[:-1])])
+    spoiled = dxx + N @ rng.normal(size=(2, 1))
+    K_star = 2**0.5 - 1
+    clean = policy_iteration(spoiled, Ixx, Ixu, 1.0, 1.0, [[0.0]], nuisance=N)
+    assert abs(clean.K[0, 0] - K_star) < 1e-9 and clean.removed == 2
+    bad = policy_iteration(spoiled, Ixx, Ixu, 1.0, 1.0, [[0.0]])
+    assert abs(bad.K[0, 0] - K_star) > 1e-3 and bad.residual > 1e-3
+    with pytest.raises(ValueError, match="nuisance"):
+        policy_iteration(dxx, Ixx, Ixu, 1.0, 1.0, [[0.0]], nuisance=N[:-1])
