@@ -12,45 +12,101 @@ machine: a later process (or a later ``simulate`` call with other initial
 states) loads the library in milliseconds.  The C source is kept beside
 the library (``<name>_<hash>.c``) for inspection.
 
-When this module creates the cache folder it makes it readable by its owner
-only (mode 0700; a folder that already exists keeps its permissions).  Like
-any compiled-code cache (numba's, CasADi's own), whoever can write to it can
-make this process run code, so do not point ``ADMITTANCE_CACHE_DIR`` at a
-shared folder.  A library is compiled under a temporary name and renamed
-into place, so two processes compiling the same diagram at once, or an
-interrupted compile, cannot leave a half-written library behind; a cached
-library that does not load (copied from another machine) is rebuilt.
-Without a C compiler nothing can be built or looked up (the key includes the
-compiler command): the compiled backend then warns and runs in CasADi's
-virtual machine.
+Loading a library runs its code, so the cache is checked the way ssh checks
+``~/.ssh`` and ccache its cache, before anything in it is used:
+
+* **The cache folder** (symbolic links in its path resolved) must be owned
+  by the current user (``os.getuid()``, root included: a folder or file
+  owned by another uid is refused even when running as root) and not
+  writable by its group or others (``mode & 0o022 == 0``); no folder above
+  it may be writable by everyone without the sticky bit (``/tmp`` is fine).
+  When this module creates the folder (and any folder above it) it makes
+  it private (mode 0700).
+* **A cached library and its digest file** must be regular files (not
+  symbolic links: they are looked at with ``lstat`` and opened with
+  ``O_NOFOLLOW``), owned by the current user and not writable by group or
+  others.
+
+Anything else raises :class:`CacheSecurityError` (a :class:`CompilerError`)
+naming the path, the owner or mode found and the fix (``chmod go-w PATH``,
+``rm PATH``, or ``ADMITTANCE_CACHE_DIR`` pointing at a folder you own).  The
+low-level functions here raise it; ``simulate(..., backend="compiled",
+jit=True)`` turns it, like any :class:`CompilerError`, into a
+:class:`~admittance.diagrams.compiled.BackendWarning` carrying the same
+message and runs in CasADi's virtual machine.
+
+**Digests.**  When a library is installed in the cache its SHA-256 is
+written beside it, in ``<library>.sha256`` (``sha256sum`` format, so
+``sha256sum -c *.sha256`` run in the folder checks them all), and it is
+checked before every load.  A library whose digest is missing (written by
+an older version) or does not match (a truncated or damaged file, which
+would crash the process with "Bus error" when loaded) is never loaded: it
+is deleted and compiled again, after a :class:`CacheWarning` saying why.
+Hashing costs under 1 ms per MB (0.15 ms for a 56 kB library whose cached
+load takes 5 ms in all; 3.4 ms for 5 MB).
+
+A library is compiled in a private build folder inside the cache and
+renamed into place (its digest first), under an exclusive ``flock`` of the
+cache folder that lookups take too; so two processes compiling the same
+diagram at once, or an interrupted compile, cannot leave a half-written
+library, or a library and a digest that do not belong together.  Installed
+files are never writable by group or others, whatever the ``umask``.  A
+cached library that does not load (copied from another machine) is
+rebuilt, after a :class:`CacheWarning`; it is opened by its checked path
+only (``casadi.external`` alone, given a path that does not load, goes on
+to try the same name under other folders, the working directory among
+them).  Without a C compiler nothing can be built or looked up (the key
+includes the compiler command): the compiled backend then warns and runs in
+CasADi's virtual machine.  Deleting the cache folder is always safe.
 """
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shlex
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # Windows
+    fcntl = None  # type: ignore[assignment]
 
 import casadi as ca
 
 from admittance.blocks.errors import AdmittanceError
 
-__all__ = ["LARGE_SOURCE", "CompileInfo", "CompileWarning", "CompilerError", "cache_dir",
-           "cached_library", "compile_functions", "find_compiler", "generate_source",
-           "load_library"]
+__all__ = ["LARGE_SOURCE", "CacheSecurityError", "CacheWarning", "CompileInfo",
+           "CompileWarning", "CompilerError", "cache_dir", "cached_library",
+           "compile_functions", "find_compiler", "generate_source", "load_library"]
 
 
 class CompilerError(AdmittanceError, RuntimeError):
-    """No C compiler was found, or it failed on the generated code."""
+    """No C compiler was found, it failed on the generated code, or the cache cannot be used."""
+
+
+class CacheSecurityError(CompilerError):
+    """The cache folder, or a library or digest file in it, could run someone else's code.
+
+    It is not owned by the current user, is writable by its group or others,
+    or is a symbolic link (see the module's documentation).  The message names
+    the path, what was found and the fix.
+    """
+
+
+class CacheWarning(UserWarning):
+    """A cached library is not loaded but compiled again (the message says why)."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +174,174 @@ def _remove_stale_builds(folder: Path, max_age: float = 86400.0) -> None:
             pass
 
 
+_UNSAFE_MODE = 0o022  # group- or other-writable
+_SET_ENV = ("point ADMITTANCE_CACHE_DIR at a folder you own, e.g. a new one (created with "
+            "mode 0700): ADMITTANCE_CACHE_DIR=$HOME/.cache/admittance-jit; or run with "
+            "jit=False")
+
+
+def _user(uid: int) -> str:
+    """``uid 1000 'alice'``, or ``uid 1000`` for a uid without a name."""
+    try:
+        import pwd
+
+        return f"uid {uid} '{pwd.getpwuid(uid).pw_name}'"
+    except (ImportError, KeyError):
+        return f"uid {uid}"
+
+
+def _refuse(what: str, path: Path, found: str, fix: str) -> CacheSecurityError:
+    return CacheSecurityError(
+        f"refusing to use the compiled-library cache: {what} {path} {found}, and loading a "
+        f"library runs its code. {fix}")
+
+
+def _check_private(path: Path, st: os.stat_result, what: str, *, folder: bool) -> None:
+    """Raise :class:`CacheSecurityError` unless ``st`` (of ``path``) is owned by the
+    current user and is not writable by its group or others."""
+    if not hasattr(os, "getuid"):  # Windows: no POSIX owners or modes to check
+        return
+    uid, mode = os.getuid(), stat.S_IMODE(st.st_mode)
+    if st.st_uid != uid:
+        found = f"is owned by {_user(st.st_uid)}, not by you ({_user(uid)})"
+        fix = (f"Fix: {_SET_ENV}." if folder else
+               f"This module did not write it: remove it (rm {path}) and it is compiled "
+               f"again.")
+    elif mode & _UNSAFE_MODE:
+        found = f"is writable by its group or others (mode {mode:04o})"
+        fix = (f"Fix: chmod go-w {path}, or {_SET_ENV}." if folder
+               else f"Fix: chmod go-w {path}, or remove it (rm {path}) and it is compiled "
+                    f"again.")
+    else:
+        return
+    raise _refuse(what, path, found, fix)
+
+
+def _private_folder(folder: Path) -> Path:
+    """``folder`` with its symbolic links resolved, created (mode 0700, and so are the
+    folders above it that this creates) if missing.
+
+    Raises :class:`CacheSecurityError` when a folder above it is writable by
+    everyone without the sticky bit (anyone could swap the cache folder), and
+    ``OSError`` when it cannot be created.
+    """
+    real = Path(os.path.realpath(folder))
+    missing, path = [], real  # mkdir(parents=True) would make the parents 0777 & ~umask
+    while not os.path.lexists(path):
+        missing.append(path)
+        path = path.parent
+    for path in reversed(missing):
+        path.mkdir(mode=0o700, exist_ok=True)
+    if hasattr(os, "getuid"):
+        for parent in real.parents:
+            mode = os.stat(parent).st_mode
+            if mode & stat.S_IWOTH and not mode & stat.S_ISVTX:
+                raise _refuse("the folder", parent, f"above the cache folder {real} is "
+                              f"writable by everyone without the sticky bit (mode "
+                              f"{stat.S_IMODE(mode):04o}), so anyone can replace the cache "
+                              f"folder", f"Fix: chmod o-w {parent}, or {_SET_ENV}.")
+    return real
+
+
+@contextmanager
+def _locked(folder: Path) -> Iterator[None]:
+    """Check the cache folder (owner and mode) and hold an exclusive lock on it.
+
+    Lookups and installs take the lock, so a library and its digest are always
+    seen together; on a file system without locks the body runs unlocked (a
+    concurrent install may then cause a redundant rebuild, never a bad load).
+    """
+    if not hasattr(os, "getuid"):  # Windows: no owners, no flock
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    try:
+        _check_private(folder, os.fstat(fd), "the cache folder", folder=True)
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX)
+            except OSError:
+                pass
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _digest_path(library: Path) -> Path:
+    return library.with_name(library.name + ".sha256")
+
+
+def _open_private(path: Path, what: str) -> int | None:
+    """A read-only descriptor of ``path`` if it exists, after checking that it is a
+    regular file (not a symbolic link) owned by the current user and not writable
+    by others; ``None`` when it does not exist."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    if stat.S_ISLNK(st.st_mode):
+        raise _refuse(what, path, f"is a symbolic link (to {os.readlink(path)}), not a file "
+                      f"this module wrote", f"Remove it (rm {path}) and it is compiled again.")
+    if not stat.S_ISREG(st.st_mode):
+        raise _refuse(what, path, "is not a regular file",
+                      f"Remove it (rm -r {path}) and it is compiled again.")
+    # O_NOFOLLOW: a symbolic link put there since the lstat is not followed
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise _refuse(what, path, "is not a regular file",
+                          f"Remove it (rm -r {path}) and it is compiled again.")
+        _check_private(path, st, what, folder=False)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def _sha256(fd: int) -> str:
+    """The SHA-256 of the open file ``fd`` (which is closed)."""
+    with os.fdopen(fd, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _cache_hit(library: Path) -> str | None:
+    """``None`` when ``library`` is cached and matches its recorded digest; else why it
+    is not used (``""`` when it is not there).  Call under :func:`_locked`.
+
+    Raises :class:`CacheSecurityError` for a library or digest file that is a
+    symbolic link, not a regular file, not owned by the current user or
+    writable by others.
+    """
+    fd = _open_private(library, "the cached library")
+    if fd is None:
+        return ""
+    try:
+        sidecar = _open_private(_digest_path(library), "the digest file")
+    except BaseException:
+        os.close(fd)
+        raise
+    if sidecar is None:
+        os.close(fd)
+        return (f"has no recorded digest {_digest_path(library).name} (written by an older "
+                f"version, or the digest was removed)")
+    with os.fdopen(sidecar, "rb") as f:
+        words = f.read(4096).split()
+    recorded = words[0].decode("ascii", "replace").lower() if words else ""
+    actual = _sha256(fd)
+    if recorded != actual:
+        return (f"does not match its recorded digest (SHA-256 {actual[:16]}..., recorded "
+                f"{recorded[:16] or 'nothing'}...): the file is truncated or damaged, and "
+                f"loading it could crash the process")
+    return None
+
+
+def _discard(library: Path) -> None:
+    """Remove a cached library and its digest (the next lookup compiles it again)."""
+    for path in (library, _digest_path(library)):
+        path.unlink(missing_ok=True)
+
+
 def generate_source(functions: Sequence[ca.Function], name: str) -> str:
     """One C file defining ``functions`` (and, once, every function they call)."""
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -135,6 +359,19 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
     generated from deterministically); it is hashed with the compiler
     command and the CasADi version.  ``source`` is called only on a miss,
     so a hit costs neither code generation nor the graphs it needs.
+
+    The cache folder, the library and its digest file are checked first
+    (owner, mode, no symbolic links); a library whose recorded SHA-256 is
+    missing or differs is deleted and compiled again, after a
+    :class:`CacheWarning`.  The returned path has symbolic links resolved.
+
+    Raises
+    ------
+    CacheSecurityError
+        The cache folder, or a file in it, is not owned by the current user,
+        is writable by others, or is a symbolic link.
+    CompilerError
+        No compiler, a failed compile, or a cache folder that cannot be written.
     """
     start = time.perf_counter()
     compiler = find_compiler()
@@ -144,10 +381,21 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
     # an error in gcc >= 14 unless this diagnostic is switched off.
     command = [*compiler, "-shared", "-fPIC", "-Wno-int-conversion", *flags]
     digest = hashlib.sha256("\0".join([ca.__version__, *command, key]).encode()).hexdigest()
-    folder = Path(directory) if directory is not None else cache_dir()
-    library = folder / f"{name}_{digest[:24]}{suffix}"
-    if library.exists():
-        return CompileInfo(library, True, time.perf_counter() - start, 0)
+    requested = Path(directory) if directory is not None else cache_dir()
+    try:
+        folder = _private_folder(requested)
+        library = folder / f"{name}_{digest[:24]}{suffix}"
+        with _locked(folder):
+            why = _cache_hit(library)
+            if why is None:
+                return CompileInfo(library, True, time.perf_counter() - start, 0)
+            if why:
+                warnings.warn(f"the cached library {library} {why}; it is deleted and "
+                              f"compiled again", CacheWarning, stacklevel=3)
+                _discard(library)
+    except OSError as exc:  # a cache folder that cannot be created or read
+        raise CompilerError(f"cannot compile the generated code with {' '.join(command)} into "
+                            f"{requested}: {exc}") from exc
     text = source()
     if len(text) > LARGE_SOURCE:
         warnings.warn(f"the generated C code is {len(text) / 1e6:.1f} MB; compiling it may take "
@@ -155,7 +403,6 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
                       f"minutes at -O1). For a graph this large, graph='MX' without jit is "
                       f"usually faster overall", CompileWarning, stacklevel=3)
     try:
-        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
         _remove_stale_builds(folder)
         with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
             src = Path(tmp) / f"{name}.c"
@@ -166,8 +413,16 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
             if proc.returncode != 0:
                 raise CompilerError(f"{' '.join(command)} failed on the generated code "
                                     f"(exit {proc.returncode}): {proc.stderr.strip()[:2000]}")
-            os.replace(src, library.with_suffix(".c"))
-            os.replace(out, library)  # atomic: a reader sees no library or a whole one
+            # whatever the umask, nothing installed is writable by group or others
+            os.chmod(out, stat.S_IMODE(os.stat(out).st_mode) & ~_UNSAFE_MODE & 0o7777)
+            fd = os.open(out, os.O_RDONLY)
+            sidecar = Path(tmp) / "digest"
+            sidecar.write_text(f"{_sha256(fd)}  {library.name}\n")
+            os.chmod(sidecar, 0o644)
+            with _locked(folder):  # the digest first: a reader sees no library or both
+                os.replace(src, library.with_suffix(".c"))
+                os.replace(sidecar, _digest_path(library))
+                os.replace(out, library)  # atomic: a reader sees no library or a whole one
     except OSError as exc:  # a compiler that cannot run, a cache folder that cannot be written
         raise CompilerError(f"cannot compile the generated code with {' '.join(command)} into "
                             f"{folder}: {exc}") from exc
@@ -179,23 +434,34 @@ def load_library(key: str, source: Callable[[], str], name: str, names: Sequence
                  ) -> tuple[dict[str, ca.Function], CompileInfo]:
     """:func:`cached_library`, then the functions ``names`` loaded from it.
 
-    A cached library that does not load (copied from another machine, a
-    different libc, a damaged file) is deleted and compiled again once.
+    Only a library that passed :func:`cached_library`'s checks (or was just
+    compiled) is loaded.  A cached library that does not load (copied from
+    another machine, a different libc) is deleted and compiled again once,
+    after a :class:`CacheWarning`.
 
     Raises
     ------
+    CacheSecurityError
+        The cache cannot be trusted (see :func:`cached_library`); nothing is loaded.
     CompilerError
         No compiler, a failed compile, or a library that does not load.
     """
     while True:
         info = cached_library(key, source, name, flags=flags, directory=directory)
         try:
+            # dlopen the checked path first: for a library that does not load,
+            # casadi.external would go on to try the same name under other
+            # folders (the working directory among them)
+            ctypes.CDLL(str(info.library))
             return {n: ca.external(n, str(info.library)) for n in names}, info
-        except RuntimeError as exc:
+        except (OSError, RuntimeError) as exc:
             if not info.cached:  # just compiled here, and still does not load
                 raise CompilerError(f"the library {info.library} does not load: {exc}") from exc
+            warnings.warn(f"the cached library {info.library} does not load ({exc}); it is "
+                          f"deleted and compiled again", CacheWarning, stacklevel=2)
             try:
-                info.library.unlink()  # the next pass compiles it again
+                with _locked(info.library.parent):
+                    _discard(info.library)  # the next pass compiles it again
             except OSError as err:
                 raise CompilerError(f"the cached library {info.library} does not load "
                                     f"({exc}) and cannot be removed: {err}") from err

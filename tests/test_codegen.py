@@ -6,6 +6,7 @@ the cache is keyed by the source (same source: no compile; other source: a
 new library), that a failing or missing compiler gives a clear error and
 leaves nothing half-written, and that the compiled library integrates a
 diagram with discrete updates exactly as CasADi's virtual machine does.
+The cache's digests, owner and mode checks are tested in test_jit_cache.py.
 """
 
 from __future__ import annotations
@@ -49,16 +50,18 @@ def _square_plus(c: float) -> ca.Function:
 def test_the_library_is_compiled_once_per_source(private_cache):
     fns, first = compile_functions([_square_plus(1.0)], "t")
     assert float(fns["square_plus"](3.0)) == 10.0
-    assert not first.cached and first.library.parent == private_cache
+    assert not first.cached and first.library.parent == private_cache.resolve()
     again, second = compile_functions([_square_plus(1.0)], "t")
     assert second.cached and second.library == first.library
     assert float(again["square_plus"](3.0)) == 10.0
     other, third = compile_functions([_square_plus(2.0)], "t")  # another source
     assert not third.cached and third.library != first.library
     assert float(other["square_plus"](3.0)) == 11.0
-    # the libraries and their sources, no build folders left behind, owner-only folder
+    # the libraries, their sources and digests, no build folders left behind,
+    # owner-only folder
     names = sorted(p.name for p in private_cache.iterdir())
-    assert len(names) == 4 and all(n.endswith((".c", ".so", ".dylib")) for n in names)
+    assert len(names) == 6 and all(n.endswith((".c", ".so", ".dylib", ".sha256"))
+                                   for n in names)
     assert stat.S_IMODE(private_cache.stat().st_mode) & 0o077 == 0
     print(f"compile {first.seconds:.2f} s, from the cache {second.seconds * 1e3:.1f} ms")
 
@@ -194,16 +197,31 @@ def test_a_compiler_that_cannot_run_or_a_cache_that_cannot_be_written_falls_back
 
 
 @needs_cc
-def test_a_cached_library_that_does_not_load_is_rebuilt(private_cache):
-    from admittance.diagrams.codegen import cached_library, generate_source, load_library
+@pytest.mark.parametrize("with_digest", [True, False])
+def test_a_cached_library_that_does_not_load_is_rebuilt(private_cache, with_digest):
+    """A damaged library fails its digest; one that has a matching digest (copied from
+    another machine with it) fails to load: either way it is compiled again."""
+    import hashlib
+
+    from admittance.diagrams.codegen import (
+        CacheWarning,
+        cached_library,
+        generate_source,
+        load_library,
+    )
 
     fn = _square_plus(7.0)
     text = generate_source([fn], "t")
     built = cached_library(text, lambda: text, "t")  # compiled, not loaded in this process
     damaged = built.library.with_suffix(".tmp")
-    damaged.write_bytes(b"not a shared library")  # e.g. copied from another machine
+    damaged.write_bytes(b"not a shared library")
     os.replace(damaged, built.library)
-    fns, again = load_library(text, lambda: text, "t", ["square_plus"])
+    if with_digest:
+        built.library.with_name(built.library.name + ".sha256").write_text(
+            hashlib.sha256(b"not a shared library").hexdigest())
+    why = "does not load" if with_digest else "does not match its recorded digest"
+    with pytest.warns(CacheWarning, match=f"(?s){why}.*compiled again"):
+        fns, again = load_library(text, lambda: text, "t", ["square_plus"])
     assert not again.cached and again.library == built.library
     assert float(fns["square_plus"](1.0)) == 8.0
 
