@@ -33,16 +33,30 @@
     ``example.png`` (joint angles against the desired ones, torques) and
     ``example.npz`` (the whole result) into DIR.
 
-Files are written atomically: a failed run leaves no half-written file.
+**Output folders.**  ``--out`` never deletes or moves what the command
+did not write.  Every output folder gets a ``.admittance-output`` marker,
+and before anything is computed the destination is checked
+(:func:`admittance.analysis.report.check_output_folder`): ``reproduce``
+replaces DIR only when it is new, empty or one of its own reports (an
+earlier version's counts: ``results.json``, ``report.html`` and ``*.png``
+only); ``example`` writes its two files into DIR beside any others and
+overwrites only copies it wrote itself; ``sweep`` resumes only in a
+sweep's own folder.  Anything else -- a folder of other files, a file, the
+current folder for ``reproduce``, an unwritable place -- is refused with
+one line saying why and what to do.  ``analyze --json`` overwrites the
+file it names, but refuses a folder.  Files are written atomically: a
+failed run leaves no half-written file.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 __all__ = ["main"]
 
@@ -56,12 +70,11 @@ def _example(args: argparse.Namespace) -> int:
 
     from admittance.blocks import __version__
     from admittance.diagrams import simulate
-    from admittance.diagrams.result import atomic_path
 
     from .examples import arm_in_contact
+    from .report import check_output_folder
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_folder(args.out, "example")  # before simulating
     print(f"admittance {__version__}: example diagram 'arm_in_contact', "
           f"{args.t_final:g} s at RK4 {args.dt:g} s", flush=True)
     start = time.perf_counter()
@@ -88,15 +101,36 @@ def _example(args: argparse.Namespace) -> int:
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Table I arm, PD + gravity compensation, in a damping-stiffness environment")
     fig.tight_layout()
-    png = out / "example.png"
     try:
-        with atomic_path(png) as tmp:
-            fig.savefig(tmp, dpi=100, format="png")
+        png, npz = _write_example(out, fig, result)
     finally:
         plt.close(fig)
-    npz = result.save(out / "example.npz")
     print(f"wrote {png} and {npz}")
     return 0
+
+
+def _write_example(out: Path, fig: Any, result: Any) -> tuple[Path, Path]:
+    """Write example.png and example.npz into ``out`` with its marker (see
+    :func:`admittance.analysis.report.check_output_folder`): the marker lists them before
+    they are written and records their SHA-256 after."""
+    from admittance.diagrams.result import atomic_path
+
+    from .report import EXAMPLE_FILES, _sha256, check_output_folder, read_marker, write_marker
+
+    out.mkdir(parents=True, exist_ok=True)
+    check_output_folder(out, "example")  # again: the folder may have changed during the run
+    marker = read_marker(out) or {}
+    digests = {k: v for k, v in dict(marker.get("sha256") or {}).items()
+               if k not in EXAMPLE_FILES}
+    files = {*marker.get("files", []), *EXAMPLE_FILES}
+    write_marker(out, "example", files, sha256=digests, state="writing")
+    png = out / "example.png"
+    with atomic_path(png) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    npz = result.save(out / "example.npz")
+    digests.update({p.name: _sha256(p) for p in (png, npz)})
+    write_marker(out, "example", files, sha256=digests, state="complete")
+    return png, npz
 
 
 def _parse_set(items: list[str]) -> dict[str, list]:
@@ -139,6 +173,7 @@ def _literal(tomllib: Any, word: str, item: str) -> Any:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    from .report import check_output_folder
     from .scenario import ScenarioError
     from .sweep import example_tracking_task, grid_points, run_sweep
 
@@ -147,6 +182,7 @@ def _sweep(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"admittance sweep: {exc}", file=sys.stderr)
         return 2
+    check_output_folder(args.out, "sweep")  # before computing
     start = time.perf_counter()
     res = run_sweep(example_tracking_task, points, args.out, workers=args.workers,
                     scheduler=args.scheduler)
@@ -189,11 +225,13 @@ def _with_backend(scenario: Any, backend: str | None, jit: bool) -> Any:
 def _reproduce(args: argparse.Namespace) -> int:
     from admittance.blocks import __version__
 
+    from .report import check_output_folder
     from .reproduce import ReproductionError, quick_scenario, reproduce, write_report
 
     scenario = _load(args.scenario)
     if scenario is None:
         return 2
+    out = check_output_folder(args.out, "reproduce")  # before computing
     if args.quick:
         scenario = quick_scenario(scenario)
     if args.backend is not None or args.jit:
@@ -209,7 +247,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     try:
         rep = reproduce(scenario, progress=progress)
-        write_report(rep, args.out, progress=progress)
+        write_report(rep, out, progress=progress)
     except ReproductionError as exc:
         print(f"admittance reproduce: {exc}\nno report was written to {args.out}",
               file=sys.stderr)
@@ -221,27 +259,29 @@ def _reproduce(args: argparse.Namespace) -> int:
     print(f"tracking: max |q - q_d| over the last {rep.results['tracking']['window']:g} s = "
           + ", ".join(f"{e:.3e}" for e in rep.results["tracking"]["max_error_last_5s"])
           + " rad")
-    print(f"wall time {wall:.1f} s; open {Path(args.out) / 'report.html'}")
+    print(f"wall time {wall:.1f} s; open {out / 'report.html'}")
     return 0
 
 
 def _analyze(args: argparse.Namespace) -> int:
     from .analyze import analyze
+    from .report import check_output_file
 
     scenario = _load(args.scenario)
     if scenario is None:
         return 2
+    json_path = None if args.json is None else check_output_file(args.json)
     start = time.perf_counter()
     result = analyze(scenario)
     print(result.text())
-    if args.json:
+    if json_path is not None:
         import json
 
         from admittance.diagrams.result import atomic_path
 
         from .report import jsonable
 
-        path = Path(args.json)
+        path = json_path
         with atomic_path(path) as tmp:
             tmp.write_text(json.dumps(jsonable(result.as_dict()), indent=1, allow_nan=False))
         print(f"wrote {path}")
@@ -249,25 +289,78 @@ def _analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``admittance`` console script."""
-    parser = argparse.ArgumentParser(prog="admittance", description=__doc__.splitlines()[0])
+class _Parser(argparse.ArgumentParser):
+    """:class:`argparse.ArgumentParser` whose errors are one line:
+    ``admittance <command>: <message> (see 'admittance <command> --help')``, exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (see '{self.prog} --help')\n")
+
+
+def _positive_seconds(text: str) -> float:
+    """A finite time > 0 (``--t-final``, ``--dt``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive, finite number of seconds, "
+                                         f"got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    """An integer >= 1 (``--workers``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of processes >= 1, got "
+                                         f"{text!r} (leave it out for one per core)")
+    return value
+
+
+def _folder(text: str) -> str:
+    """An output folder: anything but an existing file (the full check runs before computing)."""
+    if os.path.lexists(text) and not os.path.isdir(text):
+        raise argparse.ArgumentTypeError(f"'{text}' is a file, not a folder (the file is left "
+                                         "alone); give a folder")
+    return text
+
+
+def _file(text: str) -> str:
+    """An output file: anything but a folder (an existing file is overwritten)."""
+    if not text or os.path.isdir(text) or text.endswith(("/", os.sep)):
+        example = Path(text or ".") / "analysis.json"
+        raise argparse.ArgumentTypeError(f"'{text}' is a folder; give a file name, e.g. "
+                                         f"{example}")
+    return text
+
+
+def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    parser = _Parser(prog="admittance", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     ex = sub.add_parser("example", help="simulate and plot the example diagram")
-    ex.add_argument("--out", default="admittance-example", help="output folder")
-    ex.add_argument("--t-final", type=float, default=20.0, help="simulated time [s]")
-    ex.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
+    ex.add_argument("--out", type=_folder, default="admittance-example",
+                    help="output folder (other files in it are left alone)")
+    ex.add_argument("--t-final", type=_positive_seconds, default=20.0,
+                    help="simulated time [s]")
+    ex.add_argument("--dt", type=_positive_seconds, default=1e-3, help="RK4 step [s]")
     ex.set_defaults(run=_example)
     sw = sub.add_parser("sweep", help="run the example study over a grid of scenario keys")
     sw.add_argument("--set", action="append", required=True, metavar="KEY=V1,V2",
                     help="a scenario key and its values, e.g. environment.stiffness=0.5,1,2")
-    sw.add_argument("--out", default="admittance-sweep", help="output folder")
-    sw.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
+    sw.add_argument("--out", type=_folder, default="admittance-sweep",
+                    help="output folder (a sweep's own folder is resumed)")
+    sw.add_argument("--workers", type=_positive_int, default=None,
+                    help="local processes, >= 1 (default: cores)")
     sw.add_argument("--scheduler", default=None, help="Dask scheduler address")
     sw.set_defaults(run=_sweep)
     rp = sub.add_parser("reproduce", help="reproduce the paper's Section IV and write a report")
     rp.add_argument("--scenario", default=None, help="scenario TOML file (default: the paper's)")
-    rp.add_argument("--out", default="paper-reproduction", help="output folder")
+    rp.add_argument("--out", type=_folder, default="paper-reproduction",
+                    help="output folder (replaced only if it is an earlier report)")
     rp.add_argument("--quick", action="store_true", help="shortened runs (a first look)")
     rp.add_argument("--backend", choices=("numeric", "compiled"), default=None,
                     help="simulation backend (overrides the scenario's solver.backend)")
@@ -276,12 +369,26 @@ def main(argv: list[str] | None = None) -> int:
     rp.set_defaults(run=_reproduce)
     an = sub.add_parser("analyze", help="ARE comparison and stability report of a scenario")
     an.add_argument("--scenario", default=None, help="scenario TOML file (default: the paper's)")
-    an.add_argument("--json", default=None, metavar="OUT", help="also write the data as JSON")
+    an.add_argument("--json", type=_file, default=None, metavar="OUT",
+                    help="also write the data as JSON (a file; overwritten)")
     an.set_defaults(run=_analyze)
+    return parser, {"example": ex, "sweep": sw, "reproduce": rp, "analyze": an}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``admittance`` console script (see the module documentation)."""
+    parser, commands = _parser()
     args = parser.parse_args(argv)
-    if getattr(args, "t_final", 1.0) <= 0 or getattr(args, "dt", 1.0) <= 0:
-        parser.error("--t-final and --dt must be positive")
-    return args.run(args)
+    if args.command == "example" and args.dt > args.t_final:
+        commands["example"].error(f"--dt {args.dt:g} is longer than --t-final "
+                                  f"{args.t_final:g}; give a smaller step")
+    from .report import OutputFolderError
+
+    try:
+        return args.run(args)
+    except OutputFolderError as exc:
+        print(f"admittance {args.command}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -29,11 +29,11 @@ import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from admittance.diagrams.result import atomic_path
 
+from .report import check_output_folder, read_marker, write_marker
 from .scenario import SCHEMA, Scenario, ScenarioError, default_scenario, parse_scenario
 
 __all__ = ["SweepResult", "apply_overrides", "example_tracking_task", "grid_points",
@@ -134,6 +134,9 @@ def run_sweep(task: Callable[[dict], dict], points: Sequence[Mapping[str, Any]],
         The points (see :func:`grid_points`).
     out
         Folder; each point's record goes to ``out/points/<point_id>.json``.
+        It must be new, empty, or a sweep's folder (it carries the sweep's
+        ``.admittance-output`` marker, or an earlier version's ``points/``):
+        see :func:`admittance.analysis.report.check_output_folder`.
     workers
         Local worker processes (default: the number of cores); ``1`` runs in
         this process, in order.
@@ -142,9 +145,18 @@ def run_sweep(task: Callable[[dict], dict], points: Sequence[Mapping[str, Any]],
         ``dask.distributed.Client``; then the points run on that cluster.
     progress
         Called with one line per finished point; ``None`` for silence.
+
+    Raises
+    ------
+    admittance.analysis.report.OutputFolderError
+        ``out`` is a file, or a folder holding something else than a sweep,
+        or not writable (before any point runs).
     """
-    folder = Path(out) / "points"
+    root = check_output_folder(out, "sweep")
+    folder = root / "points"
     folder.mkdir(parents=True, exist_ok=True)
+    if read_marker(root) is None:  # a new sweep, or an earlier version's
+        write_marker(root, "sweep", ["points"])
     result = SweepResult()
     todo = []
     for point in points:

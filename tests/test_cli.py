@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from admittance.analysis.cli import main
+from admittance.analysis.report import MARKER, read_marker
 from admittance.diagrams import load_result
 
 
@@ -24,13 +25,16 @@ def test_example_writes_plot_and_result(tmp_path, capsys):
     umask = os.umask(0)
     os.umask(umask)
     assert (npz.stat().st_mode & 0o777) == (0o666 & ~umask)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["example.npz", "example.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [MARKER, "example.npz", "example.png"]
+    marker = read_marker(tmp_path)
+    assert marker["kind"] == "example" and marker["state"] == "complete"
+    assert set(marker["sha256"]) == {"example.png", "example.npz"}
 
 
 def test_console_script_is_installed_and_rejects_bad_arguments():
     proc = subprocess.run([sys.executable, "-m", "admittance.analysis.cli", "example",
                            "--dt", "-1"], capture_output=True, text=True)
-    assert proc.returncode == 2 and "must be positive" in proc.stderr
+    assert proc.returncode == 2 and "must be a positive" in proc.stderr
     with pytest.raises(SystemExit):
         main(["nonsense"])
 

@@ -6,7 +6,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from admittance.analysis.report import ReportFolder, figure_png, html_report, html_table
+from admittance.analysis.report import (
+    MARKER,
+    ReportFolder,
+    figure_png,
+    html_report,
+    html_table,
+    read_marker,
+)
 
 
 def test_folder_appears_only_on_success_and_replaces_the_old_one(tmp_path):
@@ -17,11 +24,15 @@ def test_folder_appears_only_on_success_and_replaces_the_old_one(tmp_path):
     with pytest.raises(RuntimeError, match="study failed"), ReportFolder(out) as f:
         f.write_text("report.html", "half")
         raise RuntimeError("study failed")
-    assert sorted(p.name for p in out.iterdir()) == ["results.json"]  # old report intact
+    # old report intact, with its marker
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "results.json"]
     assert [p.name for p in tmp_path.iterdir()] == ["report"]  # no temporary left
     with ReportFolder(out) as f:
         f.write_text("report.html", "new")
-    assert sorted(p.name for p in out.iterdir()) == ["report.html"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "report.html"]
+    marker = read_marker(out)
+    assert marker["kind"] == "reproduce" and marker["files"] == ["report.html"]
+    assert marker["tool"] == "admittance" and marker["state"] == "complete"
 
 
 def test_non_finite_numbers_become_strings_in_json(tmp_path):
