@@ -1,4 +1,4 @@
-"""The ``admittance`` command.
+"""The ``admittance`` command: ``admittance [--debug] <command> [options]``.
 
 ``admittance reproduce [--scenario FILE] [--out DIR] [--quick] [--backend B] [--jit]``
     Reproduce the paper's Section IV on a scenario (default: the paper's
@@ -46,11 +46,39 @@ current folder for ``reproduce``, an unwritable place -- is refused with
 one line saying why and what to do.  ``analyze --json`` overwrites the
 file it names, but refuses a folder.  Files are written atomically: a
 failed run leaves no half-written file.
+
+**Errors.**  A user's mistake never shows a traceback.  Options are
+checked when they are parsed (``--t-final`` and ``--dt`` positive and
+finite, ``--dt`` at most ``--t-final``, ``--workers`` >= 1, ``--out`` not a
+file, ``--json`` not a folder, ``--set`` values readable), and every error
+that ends a command is one line on stderr, ``admittance <command>:
+<message>``, naming the file, key or option and the fix.  Exit codes:
+
+* 0 -- done;
+* 1 -- the run failed: a study or simulation failed
+  (:class:`~admittance.blocks.errors.SimulationError`, a failed sweep
+  point, ...), a file could not be read or written (an :class:`OSError`,
+  with its path), memory ran out -- or an internal error (below);
+* 2 -- the inputs cannot be used: an option, a scenario
+  (:class:`~admittance.analysis.scenario.ScenarioError`), an output folder
+  (:class:`~admittance.analysis.report.OutputFolderError`), a block's
+  parameters (an :class:`~admittance.blocks.errors.AdmittanceError` that is
+  a ``ValueError`` or ``TypeError``);
+* 130 -- interrupted (Ctrl-C).
+
+An exception the toolbox does not expect is a bug, not the user's
+mistake: it is reported in one line too (``internal error: <type>:
+<message> -- this is a bug ...``, exit code 1), with its full traceback
+saved in a file under the temporary folder for a bug report.
+``admittance --debug <command> ...`` (or the environment variable
+``ADMITTANCE_DEBUG=1``) lets every exception, Ctrl-C included, through
+with its traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
@@ -140,13 +168,13 @@ def _parse_set(items: list[str]) -> dict[str, list]:
     for item in items:
         key, eq, values = item.partition("=")
         if not eq or not values:
-            raise SystemExit(f"admittance sweep: --set needs KEY=V1,V2,..., got {item!r}")
+            raise _UsageError(f"--set needs KEY=V1,V2,..., got {item!r}")
         # values are TOML literals (numbers, [lists], "strings"); nothing is executed
         try:
             grid[key.strip()] = tomllib.loads(f"v = [{values}]")["v"]
         except tomllib.TOMLDecodeError:
             if any(ch in values for ch in '[]"'):
-                raise SystemExit(f"admittance sweep: cannot read the values of {item!r}: give "
+                raise _UsageError(f"cannot read the values of {item!r}: give "
                                  "TOML literals separated by commas, e.g. 0.5,1,[1.0,2.0],"
                                  '"compiled"') from None
             # bare words (solver.backend=numeric,compiled) are strings
@@ -167,21 +195,16 @@ def _literal(tomllib: Any, word: str, item: str) -> Any:
         pass
     if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", word):
         return word
-    raise SystemExit(f"admittance sweep: cannot read the value {word!r} of {item!r}: give "
+    raise _UsageError(f"cannot read the value {word!r} of {item!r}: give "
                      "numbers, true/false, [lists], \"strings\" or bare words, separated "
                      "by commas")
 
 
 def _sweep(args: argparse.Namespace) -> int:
     from .report import check_output_folder
-    from .scenario import ScenarioError
     from .sweep import example_tracking_task, grid_points, run_sweep
 
-    try:
-        points = grid_points(_parse_set(args.set))
-    except ScenarioError as exc:
-        print(f"admittance sweep: {exc}", file=sys.stderr)
-        return 2
+    points = grid_points(args.grid)  # ScenarioError: an unknown key (exit code 2)
     check_output_folder(args.out, "sweep")  # before computing
     start = time.perf_counter()
     res = run_sweep(example_tracking_task, points, args.out, workers=args.workers,
@@ -192,13 +215,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _load(path: str | None) -> Any:
+    """The scenario of ``--scenario``; a :class:`ScenarioError` names the file."""
     from .scenario import ScenarioError, load_scenario
 
     try:
         return load_scenario(path)
     except ScenarioError as exc:
-        print(f"admittance: invalid scenario: {exc}", file=sys.stderr)
-        return None
+        if path is not None and str(path) not in str(exc):
+            raise _UsageError(f"{exc} (in {path})") from exc
+        raise
 
 
 def _with_backend(scenario: Any, backend: str | None, jit: bool) -> Any:
@@ -229,8 +254,6 @@ def _reproduce(args: argparse.Namespace) -> int:
     from .reproduce import ReproductionError, quick_scenario, reproduce, write_report
 
     scenario = _load(args.scenario)
-    if scenario is None:
-        return 2
     out = check_output_folder(args.out, "reproduce")  # before computing
     if args.quick:
         scenario = quick_scenario(scenario)
@@ -249,7 +272,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         rep = reproduce(scenario, progress=progress)
         write_report(rep, out, progress=progress)
     except ReproductionError as exc:
-        print(f"admittance reproduce: {exc}\nno report was written to {args.out}",
+        print(f"admittance reproduce: {_one_line(str(exc))}; no report was written to {out}",
               file=sys.stderr)
         return 1
     wall = time.perf_counter() - start
@@ -268,8 +291,6 @@ def _analyze(args: argparse.Namespace) -> int:
     from .report import check_output_file
 
     scenario = _load(args.scenario)
-    if scenario is None:
-        return 2
     json_path = None if args.json is None else check_output_file(args.json)
     start = time.perf_counter()
     result = analyze(scenario)
@@ -339,7 +360,11 @@ def _file(text: str) -> str:
 
 
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
-    parser = _Parser(prog="admittance", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="admittance", description="The admittance command: reproduce the "
+                     "paper's Section IV, analyze a scenario, sweep scenario keys, simulate "
+                     "the example.  'admittance COMMAND --help' describes each command.")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the full traceback of an error (also ADMITTANCE_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", required=True)
     ex = sub.add_parser("example", help="simulate and plot the example diagram")
     ex.add_argument("--out", type=_folder, default="admittance-example",
@@ -375,20 +400,119 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParse
     return parser, {"example": ex, "sweep": sw, "reproduce": rp, "analyze": an}
 
 
+class _UsageError(Exception):
+    """A command-line value that cannot be used (exit code 2)."""
+
+
+def _one_line(text: str) -> str:
+    return "; ".join(line.strip() for line in text.splitlines() if line.strip()) or text
+
+
+def _describe(exc: BaseException) -> tuple[int, str, bool]:
+    """``(exit code, message, is a bug)`` of an exception that ended a command."""
+    from admittance.blocks.errors import AdmittanceError
+
+    from .adp import RankDeficientDataError
+    from .lqr import NoStabilizingSolutionError, NotStabilizingError
+    from .reproduce import ReproductionError
+    from .scenario import ScenarioError
+
+    text = _one_line(str(exc))
+    if isinstance(exc, (_UsageError, ScenarioError)):
+        return 2, text, False
+    if isinstance(exc, AdmittanceError):  # OutputFolderError, BlockError, ...: the inputs
+        # definitions (ValueError, TypeError) are the user's to fix; run-time failures
+        # (RuntimeError: SimulationError, CompilerError, ...) mean the run failed
+        user = isinstance(exc, (ValueError, TypeError)) and not isinstance(exc, RuntimeError)
+        return (2 if user else 1), text, False
+    if isinstance(exc, (ReproductionError, NoStabilizingSolutionError, NotStabilizingError,
+                        RankDeficientDataError)):
+        return 1, text, False
+    if isinstance(exc, MemoryError):
+        return 1, f"out of memory{': ' + text if text else ''}; try shorter runs", False
+    if isinstance(exc, OSError):
+        what = exc.strerror or text or type(exc).__name__
+        where = [str(f) for f in (exc.filename, exc.filename2) if f is not None]
+        return 1, what + (f": {' -> '.join(where)}" if where else ""), False
+    return 1, f"internal error: {type(exc).__name__}: {text}", True
+
+
+def _save_traceback(argv: list[str] | None) -> str | None:
+    """Write the current exception's traceback to a file for a bug report; its path."""
+    import platform
+    import tempfile
+    import traceback
+
+    try:
+        from admittance.blocks import __version__
+    except Exception:  # the bug may be in the package itself
+        __version__ = "?"
+    try:
+        fd, name = tempfile.mkstemp(prefix="admittance-traceback-", suffix=".txt")
+        with os.fdopen(fd, "w") as f:
+            f.write(f"admittance {__version__}, Python {platform.python_version()}, "
+                    f"{platform.platform()}\n")
+            f.write("command: admittance " + " ".join(sys.argv[1:] if argv is None
+                                                      else argv) + "\n\n")
+            f.write(traceback.format_exc())
+        return name
+    except OSError:
+        return None
+
+
+def _debug_requested(args: argparse.Namespace) -> bool:
+    return bool(getattr(args, "debug", False)) or \
+        os.environ.get("ADMITTANCE_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``admittance`` console script (see the module documentation)."""
+    """Entry point of the ``admittance`` console script (see the module documentation).
+
+    Returns the exit code: 0 done, 1 the run failed, 2 a usage error (an
+    option, a scenario, an output folder), 130 interrupted.  Errors in the
+    options raise :class:`SystemExit` (code 2) as :mod:`argparse` does.
+    """
     parser, commands = _parser()
     args = parser.parse_args(argv)
     if args.command == "example" and args.dt > args.t_final:
         commands["example"].error(f"--dt {args.dt:g} is longer than --t-final "
                                   f"{args.t_final:g}; give a smaller step")
-    from .report import OutputFolderError
-
+    if args.command == "sweep":
+        try:
+            args.grid = _parse_set(args.set)
+        except _UsageError as exc:
+            commands["sweep"].error(str(exc))
+    debug = _debug_requested(args)
+    name = f"admittance {args.command}"
     try:
         return args.run(args)
-    except OutputFolderError as exc:
-        print(f"admittance {args.command}: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # the reader of our output went away (| head)
+        with contextlib.suppress(OSError, ValueError):  # no more output, no second error
+            stdout = sys.stdout.fileno()
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, stdout)
+            os.close(devnull)
+        return 1
+    except Exception as exc:
+        if debug:
+            raise
+        code, text, bug = _describe(exc)
+        if bug:
+            saved = _save_traceback(argv)
+            if saved is None:
+                import traceback
+
+                traceback.print_exc()
+            text += (" -- this is a bug; please report it with the traceback "
+                     + (f"saved in {saved} " if saved else "above ")
+                     + "(or run with --debug to see it here)")
+        print(f"{name}: {text}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

@@ -57,11 +57,16 @@ def test_sweep_values_may_be_bare_words_and_bad_ones_are_named(tmp_path, capsys)
     assert "2 computed" in capsys.readouterr().out
     records = [json.loads(p.read_text()) for p in (tmp_path / "points").glob("*.json")]
     assert sorted(r["point"]["solver.backend"] for r in records) == ["compiled", "numeric"]
-    with pytest.raises(SystemExit, match="cannot read the values of 'environment.stiffness"):
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:  # at parse time, one line
         main(["sweep", "--set", "environment.stiffness=[1,", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and len(err.splitlines()) == 1
+    assert err.startswith("admittance sweep: cannot read the values of 'environment.stiffness")
     for bad in ("numeric,compiled,", "1,,2", "1 # c,d", "2024-01-01,abc"):
-        with pytest.raises(SystemExit, match="cannot read the value"):
+        with pytest.raises(SystemExit) as info:
             main(["sweep", "--set", f"solver.backend={bad}", "--out", str(tmp_path)])
+        assert info.value.code == 2 and "cannot read the value" in capsys.readouterr().err
 
 
 def test_reproduce_backend_flags_are_checked(capsys):
