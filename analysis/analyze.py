@@ -6,7 +6,10 @@ no robot: fast) with the scenario's learning settings, compares the learned
 ``(K, P)`` with python-control's LQR optimum
 (:func:`~admittance.analysis.are_comparison.compare_with_lqr`) and builds the
 stability report of Fig. 2's loops under the learned policy
-(:func:`~admittance.analysis.stability.stability_report`).  The same two
+(:func:`~admittance.analysis.stability.stability_report`), and prints the
+verdict of :func:`~admittance.analysis.preflight.preflight` on the Fig. 2
+runs of ``admittance reproduce`` (steps, log size, the admittance loop under
+``K0`` and ``K*``).  The same two
 reports, for the gains learned in the full closed loop, are in the report
 of ``admittance reproduce``.
 
@@ -28,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from .are_comparison import AREComparison, compare_with_lqr
+from .preflight import Preflight, preflight
 from .scenario import Scenario, default_scenario
 from .stability import StabilityReport, stability_report
 
@@ -102,21 +106,26 @@ class Analysis:
 
     scenario: Scenario
     entries: list[AnalysisEntry]
+    preflight: Preflight | None = None
 
     def text(self) -> str:
-        """The tables as text, one block per ``Q``."""
+        """The tables as text, one block per ``Q``, then the pre-flight verdict."""
         out = [f"scenario: {self.scenario.source}"]
         for e in self.entries:
             out += ["", f"== Q = {e.Q:g}, R = {self.scenario.get('cost.R'):g}: ADP on the "
                     "environment alone vs python-control LQR ==", e.comparison.table(), "",
                     "-- stability report --", *e.stability.lines()]
+        if self.preflight is not None:
+            out += ["", "== pre-flight of 'admittance reproduce' (the Fig. 2 runs) ==",
+                    *self.preflight.lines()]
         return "\n".join(out)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready data (``admittance analyze --json``)."""
         return {"scenario": self.scenario.as_dict(), "scenario_source": self.scenario.source,
                 "entries": [{"Q": e.Q, "are_comparison": e.comparison.as_dict(),
-                             "stability": e.stability.as_dict()} for e in self.entries]}
+                             "stability": e.stability.as_dict()} for e in self.entries],
+                "preflight": None if self.preflight is None else self.preflight.as_dict()}
 
 
 def analyze(scenario: Scenario | None = None, *, dt: float = 5e-4) -> Analysis:
@@ -148,4 +157,4 @@ def analyze(scenario: Scenario | None = None, *, dt: float = 5e-4) -> Analysis:
         P = joint_blocks([h.P for h in study.history], groups, n, 2 * n)
         entries.append(AnalysisEntry(Q, study.K, P, scenario_are(s, Q, study.K, P),
                                      scenario_stability(s, study.K)))
-    return Analysis(s, entries)
+    return Analysis(s, entries, preflight(s))

@@ -51,8 +51,8 @@ from .lqr import LQRSolution, environment_lqr, policy_cost
 from .scenario import Scenario, default_scenario, parse_scenario
 
 __all__ = ["LearningStudy", "Reproduction", "ReproductionError", "TrackingStudy",
-           "quick_scenario", "reproduce", "run_learning", "run_tracking", "tracking_diagram",
-           "value_tag", "write_report"]
+           "learning_time", "quick_scenario", "reproduce", "run_learning", "run_tracking",
+           "tracking_diagram", "value_tag", "write_report"]
 
 Progress = Callable[[str], None] | None
 
@@ -206,6 +206,14 @@ def _assemble(blocks: list[np.ndarray], groups: list, n: int, rows: int) -> np.n
     return out
 
 
+def learning_time(scenario: Scenario) -> float:
+    """Length of a learning run: ``learning.start + learning.interval *
+    learning.intervals + durations.after_learning`` [s]."""
+    lr = scenario["learning"]
+    return lr["start"] + lr["interval"] * lr["intervals"] + \
+        scenario.get("durations.after_learning")
+
+
 def run_learning(scenario: Scenario, Q: float, *, reference: bool = True) -> LearningStudy:
     """Run the Fig. 2 diagram with the learner for one ``Q`` (and the ``K*`` reference).
 
@@ -214,9 +222,10 @@ def run_learning(scenario: Scenario, Q: float, *, reference: bool = True) -> Lea
     last interval boundary.  The policy iteration is re-run on the
     learner's stored data to record every step.
     """
-    lr = scenario["learning"]
-    t_final = lr["start"] + lr["interval"] * lr["intervals"] + \
-        scenario.get("durations.after_learning")
+    from .preflight import resolve_numerics
+
+    scenario = resolve_numerics(scenario)
+    t_final = learning_time(scenario)
     d = fig2_diagram(scenario, Q, name=f"fig2_Q{value_tag(Q)}")
     res = _simulate(scenario, d, t_final)
     learner = d["learner"]
@@ -382,14 +391,26 @@ def reproduce(scenario: Scenario | None = None, *, progress: Progress = print) -
 
     Raises
     ------
+    ScenarioError
+        Before any simulation, when :func:`~admittance.analysis.preflight.check_runnable`
+        finds that a run cannot finish or cannot hold (too many steps, a log
+        that does not fit in memory, an unstable admittance loop, an RK4
+        step outside the loop's stability region); ``key`` names the
+        scenario key to change.
     ReproductionError
         A study failed; its ``step`` names it and the cause is chained.
     """
     from admittance.blocks import __version__
 
-    s = scenario or default_scenario()
+    from .preflight import check_runnable, resolve_numerics
+
+    s = resolve_numerics(scenario or default_scenario())
     wall: dict[str, float] = {}
     start = time.perf_counter()
+    pf = check_runnable(s)
+    if progress is not None:
+        progress(f"pre-flight: {pf.total_steps:,} RK4 steps in {len(pf.steps)} runs, logs "
+                 f"{pf.log_bytes / 2**20:.0f} MiB, every admittance loop stable")
     qs = s.q_list()
     steps = len(qs) + 1
     learning = []
@@ -409,6 +430,7 @@ def reproduce(scenario: Scenario | None = None, *, progress: Progress = print) -
                          tracking.approximation, k) ** 2))) for k in ("M", "C", "G", "torque")},
                      "weight_norms_final": tracking.result["controller.weight_norms"][-1]},
         "observer": _observer_numbers(s, learning[0].result),
+        "preflight": pf.as_dict(),
         "meta": {"version": __version__, "scenario": s.as_dict(), "scenario_source": s.source,
                  "solver": dict(s["solver"]), "wall_time": total, "wall_time_steps": wall,
                  "python": platform.python_version(), "machine": platform.machine()},

@@ -39,8 +39,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SCHEMA", "Scenario", "ScenarioError", "default_scenario", "describe_schema",
-           "load_scenario", "parse_scenario"]
+__all__ = ["MAX_CENTRES", "SCHEMA", "Scenario", "ScenarioError", "default_scenario",
+           "describe_schema", "load_scenario", "parse_scenario"]
+
+
+#: Largest RBF grid (centres per joint to the power of the joints) a scenario may ask for.
+MAX_CENTRES = 4096
 
 
 class ScenarioError(ValueError):
@@ -85,16 +89,30 @@ def _number(lo: float | None = None, hi: float | None = None, *, strict_lo: bool
 
 
 def _number_or_list(lo: float | None = None, *, strict_lo: bool = False,
-                    min_len: int = 1) -> Callable[[str, Any], Any]:
+                    min_len: int = 1, max_len: int | None = None) -> Callable[[str, Any], Any]:
     scalar = _number(lo, strict_lo=strict_lo)
 
     def check(key: str, value: Any) -> Any:
         if isinstance(value, list):
             if len(value) < min_len:
                 raise ScenarioError(key, f"needs at least {min_len} value(s), got {value!r}")
+            if max_len is not None and len(value) > max_len:
+                raise ScenarioError(key, f"has {len(value)} values; at most {max_len} (each "
+                                    "is a whole study): split it into several scenarios")
             return [scalar(f"{key}[{i}]", v) for i, v in enumerate(value)]
         return scalar(key, value)
     return check
+
+
+def _distinct(check: Callable[[str, Any], Any]) -> Callable[[str, Any], Any]:
+    def distinct(key: str, value: Any) -> Any:
+        value = check(key, value)
+        if isinstance(value, list) and len(set(value)) != len(value):
+            twice = next(v for v in value if value.count(v) > 1)
+            raise ScenarioError(key, f"lists {twice!r} more than once: each value is one "
+                                "study with its own figures")
+        return value
+    return distinct
 
 
 def _list(length: int | None = None, lo: float | None = None) -> Callable[[str, Any], Any]:
@@ -116,6 +134,12 @@ def _choice(*allowed: str) -> Callable[[str, Any], Any]:
                                 f"got {value!r}")
         return value
     return check
+
+
+def _auto_or(check: Callable[[str, Any], Any]) -> Callable[[str, Any], Any]:
+    def auto(key: str, value: Any) -> Any:
+        return "auto" if value == "auto" else check(key, value)
+    return auto
 
 
 def _boolean(key: str, value: Any) -> Any:
@@ -147,7 +171,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "(the exosystem U = -decay)"),
     },
     "cost": {
-        "Q": Key([1.0, 5.0], _number_or_list(0.0, strict_lo=True),
+        "Q": Key([1.0, 5.0], _distinct(_number_or_list(0.0, strict_lo=True, max_len=100)),
                  "state weight of eq. 9, > 0; a list runs one learning study per value"),
         "R": Key(1.0, _number(0.0, strict_lo=True), "input weight of eq. 9, > 0"),
     },
@@ -168,13 +192,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "w_o * solver.dt well below 1)"),
     },
     "admittance": {
-        "bandwidth": Key(10.0, _number(0.0, strict_lo=True),
+        "bandwidth": Key("auto", _auto_or(_number(0.0, strict_lo=True)),
                          "natural frequency of the filter that realizes the policy "
-                         "u = -K xi as a reference q_r [rad/s], > 0.  10, not the 30 of "
-                         "the computed-torque studies: the RBF M-network adapts at a rate "
-                         "that grows with qdd_r^2, and at 30 rad/s the start-up and the "
-                         "switch to the learned gain (|qdd_r| ~ 160 rad/s^2) make it "
-                         "outrun RK4 at 1 ms"),
+                         "u = -K xi as a reference q_r [rad/s], > 0, or 'auto': the "
+                         "largest value up to 10 rad/s (the paper's scenario gets 10) that "
+                         "keeps the admittance loop stable under K0 and K* and the start-up "
+                         "reference acceleration within what the RBF M-network's "
+                         "adaptation holds at solver.dt (see admittance.analysis.preflight."
+                         "choose_bandwidth)"),
     },
     "inner_loop": {
         "controller": Key("rbf", _choice("rbf", "computed_torque"),
@@ -189,10 +214,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "sigma_M": Key(1e-3, _number(0.0), "sigma-modification of the M network, >= 0"),
         "sigma_C": Key(1e-3, _number(0.0), "sigma-modification of the C network, >= 0"),
         "sigma_G": Key(1e-3, _number(0.0), "sigma-modification of the G network, >= 0"),
-        "q_centres": Key(7, _number(1, integer=True),
+        "q_centres": Key(7, _number(1, 50, integer=True),
                          "RBF centres per joint over the joint angles (a grid over the box "
                          "between robot.q0 and the desired trajectory)"),
-        "qd_centres": Key(5, _number(1, integer=True),
+        "qd_centres": Key(5, _number(1, 50, integer=True),
                           "RBF centres per joint over the joint velocities"),
         "qd_limit": Key(6.0, _number(0.0, strict_lo=True),
                         "the velocity centres span [-qd_limit, qd_limit] [rad/s]"),
@@ -347,6 +372,12 @@ def _check_consistency(v: dict[str, dict[str, Any]]) -> None:
                             f"solver.dt = {v['solver']['dt']}: w_o * dt = "
                             f"{v['observer']['bandwidth'] * v['solver']['dt']:.3g} must be "
                             "<= 1 for RK4 to resolve the observer; lower one of them")
+    for key in ("q_centres", "qd_centres"):
+        count = v["inner_loop"][key] ** n
+        if count > MAX_CENTRES:
+            raise ScenarioError(f"inner_loop.{key}", f"{v['inner_loop'][key]} per joint on "
+                                f"{n} joints is a grid of {count:,} RBF centres (at most "
+                                f"{MAX_CENTRES:,}): use fewer per joint")
     for i, m in enumerate(v["robot"]["masses"]):
         if m <= 0:
             raise ScenarioError(f"robot.masses[{i}]", f"must be > 0, got {m}")
@@ -365,9 +396,24 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
             data = tomllib.load(f)
     except FileNotFoundError:
         raise ScenarioError("<file>", f"no scenario file {path}") from None
+    except IsADirectoryError:
+        raise ScenarioError("<file>", f"{path} is a folder, not a scenario file") from None
+    except PermissionError:
+        raise ScenarioError("<file>", f"{path} cannot be read (permission denied)") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("<file>", f"{path} is not UTF-8 text ({exc.reason} at byte "
+                            f"{exc.start}): a scenario is a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("<file>", f"{path} is not valid TOML: {exc}") from None
-    return parse_scenario(data, str(path))
+    except RecursionError:
+        raise ScenarioError("<file>", f"{path} nests arrays or tables too deeply to "
+                            "read") from None
+    except OSError as exc:
+        raise ScenarioError("<file>", f"{path} cannot be read: {exc.strerror}") from None
+    try:
+        return parse_scenario(data, str(path))
+    except RecursionError:
+        raise ScenarioError("<file>", f"{path} nests arrays or tables too deeply") from None
 
 
 def describe_schema() -> str:

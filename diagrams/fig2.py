@@ -254,6 +254,10 @@ def fig2_diagram(scenario: Any = None, Q: float | None = None, *,
         Fig. 2 needs, or ``K`` with ``learn=True``.
     """
     s = scenario or _default_scenario()
+    if s.get("admittance.bandwidth") == "auto":
+        from admittance.analysis.preflight import resolve_numerics
+
+        s = resolve_numerics(s)
     Q = s.q_list()[0] if Q is None else float(Q)
     model = scenario_model(s) if model is None else model
     n = model.n
