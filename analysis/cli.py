@@ -83,6 +83,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -202,13 +203,17 @@ def _literal(tomllib: Any, word: str, item: str) -> Any:
 
 def _sweep(args: argparse.Namespace) -> int:
     from .report import check_output_folder
-    from .sweep import example_tracking_task, grid_points, run_sweep
+    from .sweep import SweepWarning, example_tracking_task, grid_points, run_sweep
 
     points = grid_points(args.grid)  # ScenarioError: an unknown key (exit code 2)
     check_output_folder(args.out, "sweep")  # before computing
     start = time.perf_counter()
-    res = run_sweep(example_tracking_task, points, args.out, workers=args.workers,
-                    scheduler=args.scheduler)
+    with warnings.catch_warnings():  # an unreadable record: one line, and it is redone
+        warnings.simplefilter("always", SweepWarning)
+        warnings.showwarning = lambda message, *_, **__: print(
+            f"admittance sweep: warning: {message}", file=sys.stderr)
+        res = run_sweep(example_tracking_task, points, args.out, workers=args.workers,
+                        scheduler=args.scheduler)
     print(f"sweep done in {time.perf_counter() - start:.1f} s: {len(res.computed)} computed, "
           f"{len(res.reused)} reused, {len(res.failed)} failed; results in {args.out}/points")
     return 1 if res.failed else 0

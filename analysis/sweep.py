@@ -11,6 +11,34 @@ Points run in worker processes on this machine by default
 when a scheduler address is given (``dask.distributed``, an optional
 dependency: ``pip install "admittance[sweep]"``).
 
+**Points and their ids.**  A point is first normalised the way the
+scenario reads it (:func:`normalise_point`): a number key's ``1`` is
+``1.0`` and ``[1, 2]`` is ``[1.0, 2.0]``, while strings and booleans stay
+as they are.  Equal values therefore get equal ids (:func:`point_id`, a
+hash of the normalised point) and a grid that lists one value twice runs
+it once.
+
+**Records.**  ``OUT/points/<id>.json`` holds ``status`` (``"ok"``: the
+task returned, ``"failed"``: it raised, with ``error`` and ``traceback``),
+``point``, ``result``, ``wall_time`` and ``pid``.  Records are strict JSON:
+a NaN or infinity (in a result, or in a point) is written as ``null``, and
+the record's ``nonfinite`` maps the JSON pointer of each such value to
+``"nan"``, ``"inf"`` or ``"-inf"`` (``{"/result/peak_torque": "inf"}``);
+the status stays what the task did, so a caller decides whether a
+non-finite result counts as a failure.  A record that cannot be read
+(truncated, not JSON, not a record) is computed again with a
+:class:`SweepWarning` naming the file; only ``"ok"`` records are reused.
+
+**The folder** must be new, empty or a sweep's own (see
+:func:`admittance.analysis.report.check_output_folder`); nothing else in
+it is touched.  **Worker processes die with the sweep**: each one asks the
+kernel for ``SIGKILL`` when its parent dies (``prctl(PR_SET_PDEATHSIG)`` on
+Linux) and also runs a watchdog thread that ends it within a second when
+the sweep's process is gone (every platform), so a killed sweep leaves no
+workers computing; on Ctrl-C or an error the pending points are cancelled
+and the workers stopped.  Dask workers belong to their cluster and are not
+affected.
+
 Examples
 --------
 >>> from admittance.analysis.sweep import grid_points
@@ -23,21 +51,33 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import os
+import re
+import sys
+import threading
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from admittance.diagrams.result import atomic_path
 
-from .report import check_output_folder, read_marker, write_marker
+from .report import _pid_alive, check_output_folder, read_marker, write_marker
 from .scenario import SCHEMA, Scenario, ScenarioError, default_scenario, parse_scenario
 
-__all__ = ["SweepResult", "apply_overrides", "example_tracking_task", "grid_points",
-           "point_id", "run_sweep"]
+__all__ = ["SweepResult", "SweepWarning", "apply_overrides", "example_tracking_task",
+           "grid_points", "normalise_point", "point_id", "record_json", "run_sweep"]
+
+
+class SweepWarning(UserWarning):
+    """A point's record could not be read; the point is computed again."""
 
 
 def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
@@ -53,10 +93,101 @@ def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     return [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
 
 
+def _plain(value: Any) -> Any:
+    """Numpy arrays and scalars as Python lists and scalars, tuples as lists, recursively."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def normalise_point(point: Mapping[str, Any]) -> dict[str, Any]:
+    """A point with every value as the scenario reads it.
+
+    A value of a scenario key goes through that key's check: numbers become
+    floats (``1 -> 1.0``, ``[1, 2] -> [1.0, 2.0]``), integer keys stay
+    integers, strings and booleans stay as they are.  A value the check
+    refuses, or a key that is not a scenario key, is kept as given (the
+    point then fails when it runs, and says why).
+
+    Examples
+    --------
+    >>> normalise_point({"environment.stiffness": 1, "environment.rest": [0, 1]})
+    {'environment.stiffness': 1.0, 'environment.rest': [0.0, 1.0]}
+    >>> normalise_point({"solver.backend": "numeric", "learning.matched": True})
+    {'solver.backend': 'numeric', 'learning.matched': True}
+    """
+    out: dict[str, Any] = {}
+    for key, value in point.items():
+        value = _plain(value)
+        section, _, name = str(key).partition(".")
+        spec = SCHEMA.get(section, {}).get(name)
+        if spec is not None:
+            try:
+                value = spec.check(str(key), value)
+            except (ScenarioError, TypeError, ValueError):
+                pass
+        out[str(key)] = value
+    return out
+
+
 def point_id(point: Mapping[str, Any]) -> str:
-    """A stable name for a point (a hash of its sorted JSON)."""
-    text = json.dumps(dict(sorted(point.items())), sort_keys=True, default=repr)
+    """A stable name for a point: a hash of its normalised, sorted JSON.
+
+    Equal values give equal ids (``stiffness = 1`` and ``1.0``; see
+    :func:`normalise_point`).
+
+    Examples
+    --------
+    >>> point_id({"environment.stiffness": 1}) == point_id({"environment.stiffness": 1.0})
+    True
+    >>> point_id({"solver.jit": True}) == point_id({"solver.jit": 1})
+    False
+    """
+    text = json.dumps(dict(sorted(normalise_point(point).items())), sort_keys=True,
+                      default=repr)
     return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+def _pointer(path: tuple[str, ...]) -> str:
+    return "".join("/" + p.replace("~", "~0").replace("/", "~1") for p in path)
+
+
+def _finite(value: Any, path: tuple[str, ...], found: dict[str, str]) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        found[_pointer(path)] = "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v, (*path, k), found) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v, (*path, str(i)), found) for i, v in enumerate(value)]
+    return value
+
+
+def _sanitised(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The record with NaN and infinities as ``None``, listed in ``record["nonfinite"]``."""
+    found: dict[str, str] = {}
+    clean = _finite(_plain({k: v for k, v in record.items() if k != "nonfinite"}), (), found)
+    if found:
+        clean["nonfinite"] = found
+    return clean
+
+
+def record_json(record: Mapping[str, Any]) -> str:
+    """A point's record as strict JSON (``null`` for NaN and infinities, listed in
+    ``nonfinite``; objects JSON cannot hold as their ``repr``).
+
+    Examples
+    --------
+    >>> print(record_json({"status": "ok", "result": {"cost": float("inf"), "k": [1.0]}}))
+    {"status": "ok", "result": {"cost": null, "k": [1.0]}, "nonfinite": {"/result/cost": "inf"}}
+    """
+    return json.dumps(_sanitised(record), allow_nan=False, default=repr)
 
 
 def apply_overrides(point: Mapping[str, Any], base: Scenario | None = None) -> Scenario:
@@ -106,6 +237,73 @@ class SweepResult:
     computed: list[str] = field(default_factory=list)
     reused: list[str] = field(default_factory=list)
     failed: dict[str, str] = field(default_factory=dict)  # id -> error text
+    unreadable: dict[str, str] = field(default_factory=dict)  # id -> why its record was redone
+
+
+def _set_pdeathsig() -> bool:
+    """Ask Linux to SIGKILL this process when its parent dies; whether it worked."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        return False
+
+
+def _die_with_parent(parent: int, poll: float = 0.5) -> None:
+    """Initializer of the worker processes: end this worker when the sweep's process
+    ``parent`` dies (see the module documentation)."""
+    ppid = os.getppid()
+    _set_pdeathsig()
+
+    def gone() -> bool:
+        return os.getppid() != ppid or not _pid_alive(parent)
+
+    if gone():  # died before the request took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while not gone():
+            time.sleep(poll)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="admittance-sweep-watchdog", daemon=True).start()
+
+
+def _read_record(path: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """``(record, None)``, ``(None, None)`` if there is none, ``(None, why)`` if unreadable."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None, None
+    except (OSError, UnicodeDecodeError) as exc:
+        return None, f"{type(exc).__name__}: {exc}"
+    try:
+        record = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        return None, f"not JSON: {str(exc)[:200]}"
+    if not isinstance(record, dict) or not isinstance(record.get("status"), str):
+        return None, "not a point record (no status)"
+    return record, None
+
+
+_TEMPORARY = re.compile(r"\.[0-9a-f]{16}\.json.*\.tmp")
+
+
+def _remove_stale_temporaries(folder: Path, age: float = 3600.0) -> None:
+    """Remove the half-written records of killed sweeps (atomic_path's ``.<id>.json*.tmp``)."""
+    now = time.time()
+    for entry in folder.iterdir():
+        if _TEMPORARY.fullmatch(entry.name):
+            try:
+                if entry.is_file() and now - entry.stat().st_mtime > age:
+                    entry.unlink()
+            except OSError:
+                pass
 
 
 def _run_one(task: Callable, point: dict) -> dict[str, Any]:
@@ -131,51 +329,77 @@ def run_sweep(task: Callable[[dict], dict], points: Sequence[Mapping[str, Any]],
         A module-level function ``point -> dict`` (JSON-serialisable); it
         runs in other processes, so it must be importable there.
     points
-        The points (see :func:`grid_points`).
+        The points (see :func:`grid_points`); each is normalised
+        (:func:`normalise_point`) and the task receives it so, and a point
+        listed twice (``1`` and ``1.0``) runs once.
     out
         Folder; each point's record goes to ``out/points/<point_id>.json``.
         It must be new, empty, or a sweep's folder (it carries the sweep's
         ``.admittance-output`` marker, or an earlier version's ``points/``):
         see :func:`admittance.analysis.report.check_output_folder`.
     workers
-        Local worker processes (default: the number of cores); ``1`` runs in
-        this process, in order.
+        Local worker processes, >= 1 (default: the number of cores); ``1``
+        runs in this process, in order.  The workers end with this process
+        (see the module documentation).
     scheduler
         Address of a Dask scheduler (``"tcp://host:8786"``) or a
         ``dask.distributed.Client``; then the points run on that cluster.
     progress
         Called with one line per finished point; ``None`` for silence.
 
+    Returns
+    -------
+    SweepResult
+        Every point's record (as read back from its strict-JSON file), and
+        which points were computed, reused, failed or had an unreadable
+        record (redone, with a :class:`SweepWarning`).
+
     Raises
     ------
+    ValueError
+        ``workers`` is not a whole number >= 1 (nothing is written).
     admittance.analysis.report.OutputFolderError
         ``out`` is a file, or a folder holding something else than a sweep,
         or not writable (before any point runs).
     """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ValueError(f"run_sweep: workers must be a whole number >= 1 (or None for one "
+                         f"process per core), got {workers!r}")
     root = check_output_folder(out, "sweep")
     folder = root / "points"
     folder.mkdir(parents=True, exist_ok=True)
     if read_marker(root) is None:  # a new sweep, or an earlier version's
         write_marker(root, "sweep", ["points"])
+    _remove_stale_temporaries(folder)
     result = SweepResult()
-    todo = []
+    todo: dict[str, dict[str, Any]] = {}
     for point in points:
         pid = point_id(point)
+        if pid in result.results or pid in todo:
+            continue  # the same point twice (1 and 1.0)
         path = folder / f"{pid}.json"
-        if path.exists():
-            record = json.loads(path.read_text())
-            if record.get("status") == "ok":
-                result.results[pid] = record
-                result.reused.append(pid)
-                continue
-        todo.append((pid, dict(point)))
+        record, unreadable = _read_record(path)
+        if unreadable is not None:
+            result.unreadable[pid] = unreadable
+            warnings.warn(f"the point file {path} cannot be read ({unreadable}); "
+                          "computing the point again", SweepWarning, stacklevel=2)
+        elif record is not None and record["status"] == "ok":
+            result.results[pid] = record
+            result.reused.append(pid)
+            continue
+        todo[pid] = normalise_point(point)
     say = progress or (lambda _: None)
-    say(f"sweep: {len(points)} points, {len(result.reused)} already done, {len(todo)} to run")
+    redo = f" ({len(result.unreadable)} unreadable records redone)" if result.unreadable else ""
+    say(f"sweep: {len(result.reused) + len(todo)} points, {len(result.reused)} already done, "
+        f"{len(todo)} to run{redo}")
 
     def finished(pid: str, record: dict[str, Any]) -> None:
+        record = _sanitised(record)
+        text = json.dumps(record, indent=1, allow_nan=False, default=repr)
         with atomic_path(folder / f"{pid}.json") as tmp:
-            tmp.write_text(json.dumps(record, indent=1, default=repr))
-        result.results[pid] = record
+            tmp.write_text(text, encoding="utf-8")
+        result.results[pid] = json.loads(text)  # as a later run will read it
         if record["status"] == "ok":
             result.computed.append(pid)
         else:
@@ -192,18 +416,28 @@ def run_sweep(task: Callable[[dict], dict], points: Sequence[Mapping[str, Any]],
 
         client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
         try:
-            futures = {client.submit(_run_one, task, p, pure=False): pid for pid, p in todo}
+            futures = {client.submit(_run_one, task, p, pure=False): pid
+                       for pid, p in todo.items()}
             for fut in dask_completed(futures):
                 finished(futures[fut], fut.result())
         finally:
             if client is not scheduler:
                 client.close()
     elif workers == 1:
-        for pid, p in todo:
+        for pid, p in todo.items():
             finished(pid, _run_one(task, p))
     else:
-        with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-            futures = {pool.submit(_run_one, task, p): pid for pid, p in todo}
+        pool = ProcessPoolExecutor(max_workers=min(workers or os.cpu_count() or 1, len(todo)),
+                                   initializer=_die_with_parent, initargs=(os.getpid(),))
+        try:
+            futures = {pool.submit(_run_one, task, p): pid for pid, p in todo.items()}
             for fut in as_completed(futures):
                 finished(futures[fut], fut.result())
+        except BaseException:  # Ctrl-C, a record that cannot be written: stop the workers
+            procs = list((getattr(pool, "_processes", None) or {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:  # the running points are lost; the finished ones are saved
+                proc.terminate()
+            raise
+        pool.shutdown(wait=True)
     return result

@@ -47,6 +47,17 @@ def test_sweep_command(tmp_path, capsys):
     assert main(args) == 0
     assert "0 computed, 2 reused" in capsys.readouterr().out
     assert main(["sweep", "--set", "environment.stifness=1", "--out", str(tmp_path)]) == 2
+    capsys.readouterr()
+    # equal values, equal points: 2 is 2.0; a truncated record is redone with a warning
+    (first, *_) = sorted((tmp_path / "points").glob("*.json"))
+    first.write_text(first.read_text()[:40])
+    args[2] = "environment.stiffness=0.5,2.0"
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert "1 computed, 1 reused" in captured.out
+    (warning,) = captured.err.splitlines()
+    assert warning.startswith(f"admittance sweep: warning: the point file {first} cannot be read")
+    json.loads(first.read_text())
 
 
 def test_sweep_values_may_be_bare_words_and_bad_ones_are_named(tmp_path, capsys):
