@@ -415,14 +415,16 @@ def _one_line(text: str) -> str:
 
 def _describe(exc: BaseException) -> tuple[int, str, bool]:
     """``(exit code, message, is a bug)`` of an exception that ended a command."""
-    from admittance.blocks.errors import AdmittanceError
-
-    from .adp import RankDeficientDataError
-    from .lqr import NoStabilizingSolutionError, NotStabilizingError
-    from .reproduce import ReproductionError
-    from .scenario import ScenarioError
-
     text = _one_line(str(exc))
+    try:
+        from admittance.blocks.errors import AdmittanceError
+
+        from .adp import RankDeficientDataError
+        from .lqr import NoStabilizingSolutionError, NotStabilizingError
+        from .reproduce import ReproductionError
+        from .scenario import ScenarioError
+    except Exception:  # the package itself is broken: report the original error as a bug
+        return 1, f"internal error: {type(exc).__name__}: {text}", True
     if isinstance(exc, (_UsageError, ScenarioError)):
         return 2, text, False
     if isinstance(exc, AdmittanceError):  # OutputFolderError, BlockError, ...: the inputs
