@@ -122,17 +122,19 @@ def test_an_interrupted_run_leaves_no_report(tmp_path, monkeypatch, capsys):
     assert "trajectory tracking" in err and "injected failure" in err and "no report" in err
     assert not out.exists() and list(tmp_path.iterdir()) == []
     # a failure while writing keeps an older report intact, and leaves no temporary folder
-    out.mkdir()
+    out.mkdir()  # an earlier report (results.json and report.html): ours to replace
     (out / "results.json").write_text("{}")
+    (out / "report.html").write_text("<html></html>")
     monkeypatch.undo()
     monkeypatch.setattr(reproduce_report, "_figures", broken)
     small = rp.quick_scenario(parse_scenario({"cost": {"Q": 1.0}, "durations": {
         "tracking": 0.2}}))
     rep = rp.reproduce(small, progress=None)
-    with pytest.raises(rp.ReproductionError, match="writing the report"):
+    with pytest.raises(rp.ReproductionError, match="writing the report.*injected failure"):
         rp.write_report(rep, out, progress=None)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
     assert (out / "results.json").read_text() == "{}"
+    assert (out / "report.html").read_text() == "<html></html>"
 
 
 @pytest.mark.parametrize("text,key", [
