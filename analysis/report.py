@@ -82,7 +82,7 @@ import shutil
 import socket
 import tempfile
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -126,18 +126,20 @@ class OutputFolderError(AdmittanceError, ValueError):
         super().__init__(f"{what} '{self.path}' {reason}")
 
 
-def jsonable(value: Any) -> Any:
-    """Numpy arrays and scalars as lists and floats, recursively; NaN and Inf as the
-    strings ``"nan"``, ``"inf"`` (JSON has no such numbers)."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
+def jsonable(value: Any, *, nonfinite_as_text: bool = True) -> Any:
+    """Numpy arrays and scalars as lists and floats, mappings as dicts, recursively; NaN
+    and Inf as the strings ``"nan"``, ``"inf"`` (JSON has no such numbers), or kept as
+    floats with ``nonfinite_as_text=False``."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v, nonfinite_as_text=nonfinite_as_text)
+                for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
+        return [jsonable(v, nonfinite_as_text=nonfinite_as_text) for v in value]
     if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
+        return jsonable(value.tolist(), nonfinite_as_text=nonfinite_as_text)
     if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not np.isfinite(value):
+        value = value.item()
+    if nonfinite_as_text and isinstance(value, float) and not np.isfinite(value):
         return str(value)
     return value
 

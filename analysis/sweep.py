@@ -69,7 +69,7 @@ import numpy as np
 
 from admittance.diagrams.result import atomic_path
 
-from .report import _pid_alive, check_output_folder, read_marker, write_marker
+from .report import _pid_alive, check_output_folder, jsonable, read_marker, write_marker
 from .scenario import SCHEMA, Scenario, ScenarioError, default_scenario, parse_scenario
 
 __all__ = ["SweepResult", "SweepWarning", "apply_overrides", "example_tracking_task",
@@ -94,16 +94,8 @@ def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
 
 
 def _plain(value: Any) -> Any:
-    """Numpy arrays and scalars as Python lists and scalars, tuples as lists, recursively."""
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+    """Numpy arrays and scalars as Python lists and scalars, recursively (non-finite kept)."""
+    return jsonable(value, nonfinite_as_text=False)
 
 
 def normalise_point(point: Mapping[str, Any]) -> dict[str, Any]:
@@ -206,7 +198,6 @@ def example_tracking_task(point: Mapping[str, Any]) -> dict[str, Any]:
     ``solver.jit`` and ``durations.tracking``.  A module-level function, so worker processes
     and Dask workers can import it.
     """
-    import numpy as np
 
     from admittance.diagrams import simulate
 

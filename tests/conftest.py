@@ -22,3 +22,19 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
             f"ERROR: {session.testscollected} tests collected; the full suite has at least "
             f"{MIN_TESTS_FULL_RUN}. Is the tests folder complete and importable?", red=True)
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+@pytest.fixture
+def jit_cache_dir(tmp_path, monkeypatch):
+    """A private, empty JIT cache folder for one test (ADMITTANCE_CACHE_DIR)."""
+    folder = tmp_path / "jit-cache"
+    monkeypatch.setenv("ADMITTANCE_CACHE_DIR", str(folder))
+    return folder
+
+
+def square_plus(c: float):
+    """A tiny CasADi function ``x -> x^2 + c`` that compiles in well under a second."""
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    return ca.Function("square_plus", [x], [x * x + c])

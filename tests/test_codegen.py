@@ -16,9 +16,9 @@ import shutil
 import stat
 import warnings
 
-import casadi as ca
 import numpy as np
 import pytest
+from conftest import square_plus
 
 from admittance.blocks import Constant, Gain, Integrator, SampledFunction, Sum
 from admittance.diagrams import Diagram, simulate
@@ -34,50 +34,38 @@ HAVE_CC = any(shutil.which(c) for c in ("cc", "gcc", "clang"))
 needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler on this machine")
 
 
-@pytest.fixture
-def private_cache(tmp_path, monkeypatch):
-    folder = tmp_path / "jit-cache"
-    monkeypatch.setenv("ADMITTANCE_CACHE_DIR", str(folder))
-    return folder
-
-
-def _square_plus(c: float) -> ca.Function:
-    x = ca.SX.sym("x")
-    return ca.Function("square_plus", [x], [x * x + c])
-
-
 @needs_cc
-def test_the_library_is_compiled_once_per_source(private_cache):
-    fns, first = compile_functions([_square_plus(1.0)], "t")
+def test_the_library_is_compiled_once_per_source(jit_cache_dir):
+    fns, first = compile_functions([square_plus(1.0)], "t")
     assert float(fns["square_plus"](3.0)) == 10.0
-    assert not first.cached and first.library.parent == private_cache.resolve()
-    again, second = compile_functions([_square_plus(1.0)], "t")
+    assert not first.cached and first.library.parent == jit_cache_dir.resolve()
+    again, second = compile_functions([square_plus(1.0)], "t")
     assert second.cached and second.library == first.library
     assert float(again["square_plus"](3.0)) == 10.0
-    other, third = compile_functions([_square_plus(2.0)], "t")  # another source
+    other, third = compile_functions([square_plus(2.0)], "t")  # another source
     assert not third.cached and third.library != first.library
     assert float(other["square_plus"](3.0)) == 11.0
     # the libraries, their sources and digests, no build folders left behind,
     # owner-only folder
-    names = sorted(p.name for p in private_cache.iterdir())
+    names = sorted(p.name for p in jit_cache_dir.iterdir())
     assert len(names) == 6 and all(n.endswith((".c", ".so", ".dylib", ".sha256"))
                                    for n in names)
-    assert stat.S_IMODE(private_cache.stat().st_mode) & 0o077 == 0
+    assert stat.S_IMODE(jit_cache_dir.stat().st_mode) & 0o077 == 0
     print(f"compile {first.seconds:.2f} s, from the cache {second.seconds * 1e3:.1f} ms")
 
 
-def test_a_failing_compiler_is_reported_and_leaves_nothing(private_cache, tmp_path,
+def test_a_failing_compiler_is_reported_and_leaves_nothing(jit_cache_dir, tmp_path,
                                                            monkeypatch):
     fake = tmp_path / "badcc"
     fake.write_text("#!/bin/sh\necho 'badcc: error: out of cheese' >&2\nexit 3\n")
     fake.chmod(0o755)
     monkeypatch.setenv("CC", str(fake))
     with pytest.raises(CompilerError, match="exit 3.*out of cheese"):
-        compile_functions([_square_plus(1.0)], "t")
-    assert list(private_cache.iterdir()) == []
+        compile_functions([square_plus(1.0)], "t")
+    assert list(jit_cache_dir.iterdir()) == []
 
 
-def test_no_compiler_gives_a_clear_error_and_the_vm_runs(monkeypatch, private_cache):
+def test_no_compiler_gives_a_clear_error_and_the_vm_runs(monkeypatch, jit_cache_dir):
     monkeypatch.delenv("CC", raising=False)
     monkeypatch.setenv("PATH", "")
     with pytest.raises(CompilerError, match="no C compiler found"):
@@ -121,7 +109,7 @@ def _sampled_loop() -> Diagram:
 
 
 @needs_cc
-def test_the_compiled_library_integrates_like_the_virtual_machine(private_cache):
+def test_the_compiled_library_integrates_like_the_virtual_machine(jit_cache_dir):
     d = _sampled_loop().build()
     vm = simulate(d, 2.0, dt=1e-3, backend="compiled")
     with warnings.catch_warnings():
@@ -139,7 +127,7 @@ def test_the_compiled_library_integrates_like_the_virtual_machine(private_cache)
 
 
 @needs_cc
-def test_a_compiled_batch_keeps_its_parameters_as_inputs(private_cache):
+def test_a_compiled_batch_keeps_its_parameters_as_inputs(jit_cache_dir):
     from admittance.diagrams import simulate_batch
 
     d = Diagram("decay")
@@ -162,28 +150,28 @@ def test_a_compiled_batch_keeps_its_parameters_as_inputs(private_cache):
 
 
 @needs_cc
-def test_a_large_source_warns_and_stale_build_folders_are_removed(private_cache, monkeypatch):
+def test_a_large_source_warns_and_stale_build_folders_are_removed(jit_cache_dir, monkeypatch):
     import admittance.diagrams.codegen as cg
 
-    private_cache.mkdir(parents=True)
-    stale, fresh = private_cache / ".build-stale", private_cache / ".build-fresh"
+    jit_cache_dir.mkdir(parents=True)
+    stale, fresh = jit_cache_dir / ".build-stale", jit_cache_dir / ".build-fresh"
     stale.mkdir()
     fresh.mkdir()  # a compile running now in another process: kept
     old = stale.stat().st_mtime - 2 * 86400
     os.utime(stale, (old, old))
     monkeypatch.setattr(cg, "LARGE_SOURCE", 10)
     with pytest.warns(cg.CompileWarning, match="graph='MX'"):
-        compile_functions([_square_plus(5.0)], "t")
+        compile_functions([square_plus(5.0)], "t")
     assert not stale.exists() and fresh.exists()
 
 
 def test_a_compiler_that_cannot_run_or_a_cache_that_cannot_be_written_falls_back(
-        private_cache, tmp_path, monkeypatch):
+        jit_cache_dir, tmp_path, monkeypatch):
     d = _sampled_loop().build()
     ref = simulate(d, 0.5, dt=1e-3, backend="compiled")
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     with pytest.raises(CompilerError, match="no-such-cc"):
-        compile_functions([_square_plus(1.0)], "t")
+        compile_functions([square_plus(1.0)], "t")
     with pytest.warns(BackendWarning, match="virtual machine"):
         res = simulate(_sampled_loop(), 0.5, dt=1e-3, backend="compiled", jit=True)
     assert res.meta["jit"] is False and "library" not in res.meta  # what ran
@@ -193,12 +181,12 @@ def test_a_compiler_that_cannot_run_or_a_cache_that_cannot_be_written_falls_back
         (tmp_path / "a-file").write_text("")
         monkeypatch.setenv("ADMITTANCE_CACHE_DIR", str(tmp_path / "a-file" / "cache"))
         with pytest.raises(CompilerError, match="cannot compile"):
-            compile_functions([_square_plus(1.0)], "t")
+            compile_functions([square_plus(1.0)], "t")
 
 
 @needs_cc
 @pytest.mark.parametrize("with_digest", [True, False])
-def test_a_cached_library_that_does_not_load_is_rebuilt(private_cache, with_digest):
+def test_a_cached_library_that_does_not_load_is_rebuilt(jit_cache_dir, with_digest):
     """A damaged library fails its digest; one that has a matching digest (copied from
     another machine with it) fails to load: either way it is compiled again."""
     import hashlib
@@ -210,7 +198,7 @@ def test_a_cached_library_that_does_not_load_is_rebuilt(private_cache, with_dige
         load_library,
     )
 
-    fn = _square_plus(7.0)
+    fn = square_plus(7.0)
     text = generate_source([fn], "t")
     built = cached_library(text, lambda: text, "t")  # compiled, not loaded in this process
     damaged = built.library.with_suffix(".tmp")
@@ -227,7 +215,7 @@ def test_a_cached_library_that_does_not_load_is_rebuilt(private_cache, with_dige
 
 
 @needs_cc
-def test_other_parameter_values_reuse_the_library(private_cache):
+def test_other_parameter_values_reuse_the_library(jit_cache_dir):
     """A sweep over a gain compiles once: the gain is an input of the C code."""
     runs = [simulate(_sampled_loop(), 1.0, dt=1e-3, params={"k.k": k}, backend="compiled",
                      jit=True) for k in (2.0, 3.0)]

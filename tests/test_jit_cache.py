@@ -25,9 +25,9 @@ import sys
 import warnings
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 import pytest
+from conftest import square_plus
 
 from admittance.blocks import Gain, Integrator
 from admittance.diagrams import Diagram, simulate
@@ -50,23 +50,16 @@ OTHER_UID = 54321  # no such user: any uid but ours
 
 
 @pytest.fixture
-def cache(tmp_path, monkeypatch):
-    folder = tmp_path / "jit-cache"
-    monkeypatch.setenv("ADMITTANCE_CACHE_DIR", str(folder))
-    return folder
-
-
-def _function(c: float) -> ca.Function:
-    x = ca.SX.sym("x")
-    return ca.Function("square_plus", [x], [x * x + c])
+def cache(jit_cache_dir):
+    return jit_cache_dir
 
 
 def _source(c: float) -> str:
-    return generate_source([_function(c)], "t")
+    return generate_source([square_plus(c)], "t")
 
 
 def _compiled_not_loaded(c: float) -> Path:
-    """The library of ``_function(c)``, compiled into the cache but not loaded here:
+    """The library of ``square_plus(c)``, compiled into the cache but not loaded here:
     once a path is loaded, dlopen would return that library again, file or not."""
     text = _source(c)
     info = cached_library(text, lambda: text, "t")
@@ -150,7 +143,7 @@ def test_a_library_without_a_digest_or_with_a_garbled_one_is_rebuilt(cache):
     _digest(library).write_bytes(b"\xff\x00 not hex")
     with pytest.warns(CacheWarning, match="does not match its recorded digest"):
         assert not cached_library(text, lambda: text, "t").cached
-    fns, hit = compile_functions([_function(1.0)], "t")
+    fns, hit = compile_functions([square_plus(1.0)], "t")
     assert hit.cached and float(fns["square_plus"](2.0)) == 5.0
 
 
@@ -179,7 +172,7 @@ def test_a_cache_folder_writable_by_others_is_refused(cache, tmp_path):
         with pytest.raises(CacheSecurityError, match=f"cache folder {re.escape(str(cache))} is "
                            f"writable by its group or others \\(mode 0{mode:o}\\).*chmod "
                            f"go-w {re.escape(str(cache))}.*ADMITTANCE_CACHE_DIR="):
-            compile_functions([_function(4.0)], "t")
+            compile_functions([square_plus(4.0)], "t")
     assert isinstance(CacheSecurityError("x"), CompilerError)
     # simulate(): a loud warning with the same message, and CasADi's virtual machine
     d = _decay()
@@ -201,12 +194,12 @@ def test_a_symlinked_library_or_digest_is_refused(cache, tmp_path, which):
     target.symlink_to(elsewhere)  # same content, same owner: only the link is wrong
     with pytest.raises(CacheSecurityError, match=f"{re.escape(str(target))} is a symbolic "
                        f"link \\(to {re.escape(str(elsewhere))}\\).*rm {re.escape(str(target))}"):
-        compile_functions([_function(5.0)], "t")
+        compile_functions([square_plus(5.0)], "t")
     assert not marker.exists()
     target.unlink()  # the fix the message gives
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        fns, info = compile_functions([_function(5.0)], "t")
+        fns, info = compile_functions([square_plus(5.0)], "t")
     # a library left without its digest is rebuilt with a warning; a digest alone is replaced
     assert [w.category for w in caught] == ([CacheWarning] if which == "digest" else [])
     assert not info.cached and float(fns["square_plus"](1.0)) == 6.0
@@ -220,7 +213,7 @@ def test_a_group_writable_library_is_refused(cache, tmp_path):
     with pytest.raises(CacheSecurityError, match=f"cached library {re.escape(str(library))} is "
                        f"writable by its group or others \\(mode 0775\\).*chmod go-w "
                        f"{re.escape(str(library))}"):
-        compile_functions([_function(6.0)], "t")
+        compile_functions([square_plus(6.0)], "t")
     assert not marker.exists()
 
 
@@ -234,7 +227,7 @@ def test_a_library_owned_by_another_user_is_never_loaded_even_as_root(cache, tmp
     what = "cached library" if which == "library" else "digest file"
     with pytest.raises(CacheSecurityError, match=f"{what} {re.escape(str(target))} is owned "
                        f"by uid {OTHER_UID}, not by you \\(uid 0.*rm {re.escape(str(target))}"):
-        compile_functions([_function(8.0)], "t")
+        compile_functions([square_plus(8.0)], "t")
     with pytest.raises(CacheSecurityError):
         cached_library(text, lambda: text, "t")
     assert not marker.exists()
@@ -247,7 +240,7 @@ def test_a_cache_folder_owned_by_another_user_is_refused_even_as_root(cache, tmp
     os.chown(cache, OTHER_UID, OTHER_UID)
     with pytest.raises(CacheSecurityError, match=f"cache folder {re.escape(str(cache))} is "
                        f"owned by uid {OTHER_UID}, not by you .*ADMITTANCE_CACHE_DIR="):
-        compile_functions([_function(9.0)], "t")
+        compile_functions([square_plus(9.0)], "t")
     with pytest.warns(BackendWarning, match=f"owned by uid {OTHER_UID}.*virtual machine"):
         res = simulate(_decay(), 0.2, backend="compiled", jit=True)
     assert res.meta["jit"] is False
@@ -260,12 +253,12 @@ def test_a_symlinked_cache_folder_is_checked_where_it_points(tmp_path, monkeypat
     link = tmp_path / "link"
     link.symlink_to(real)
     monkeypatch.setenv("ADMITTANCE_CACHE_DIR", str(link))
-    info = compile_functions([_function(10.0)], "t")[1]  # a link to a private folder: fine
+    info = compile_functions([square_plus(10.0)], "t")[1]  # a link to a private folder: fine
     assert info.library.parent == real.resolve()
     real.chmod(0o777)
     with pytest.raises(CacheSecurityError, match=f"{re.escape(str(real.resolve()))} is "
                        f"writable"):
-        compile_functions([_function(10.0)], "t")
+        compile_functions([square_plus(10.0)], "t")
 
 
 def test_a_parent_writable_by_everyone_without_the_sticky_bit_is_refused(tmp_path,
@@ -277,9 +270,9 @@ def test_a_parent_writable_by_everyone_without_the_sticky_bit_is_refused(tmp_pat
     with pytest.raises(CacheSecurityError, match=f"folder {re.escape(str(shared))} above the "
                        f"cache folder .* without the sticky bit \\(mode 0777\\).*chmod o-w "
                        f"{re.escape(str(shared))}"):
-        compile_functions([_function(11.0)], "t")
+        compile_functions([square_plus(11.0)], "t")
     shared.chmod(0o1777)  # like /tmp: others cannot rename what is ours
-    assert not compile_functions([_function(11.0)], "t")[1].cached
+    assert not compile_functions([square_plus(11.0)], "t")[1].cached
 
 
 def test_a_library_that_does_not_load_is_not_looked_for_elsewhere(cache, tmp_path,
