@@ -19,6 +19,7 @@ __all__ = [
     "BlockDefinitionError",
     "BlockError",
     "SimulationError",
+    "SimulationInterrupted",
     "WiringError",
     "as_block_error",
 ]
@@ -101,6 +102,26 @@ class SimulationError(AdmittanceError, RuntimeError):
         self.time = time
         self.block = block
         self.port = port
+        self.result = result
+        super().__init__(message)
+
+
+class SimulationInterrupted(KeyboardInterrupt):
+    """A simulation stopped by Ctrl-C (``KeyboardInterrupt``), with what it had computed.
+
+    It is a :class:`KeyboardInterrupt`, so code that lets Ctrl-C through
+    (``except Exception``) still does; catch it to keep the partial result.
+
+    Attributes
+    ----------
+    time : float
+        The last simulation time logged.
+    result : SimulationResult
+        The result up to that time (``result.meta["status"] == "interrupted"``).
+    """
+
+    def __init__(self, message: str, *, time: float, result: Any = None):
+        self.time = time
         self.result = result
         super().__init__(message)
 
