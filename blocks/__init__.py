@@ -29,6 +29,7 @@ from .errors import (
     BlockDefinitionError,
     BlockError,
     SimulationError,
+    SimulationInterrupted,
     WiringError,
 )
 from .evaluate import BlockEvaluation, evaluate_block
@@ -98,6 +99,7 @@ __all__ = [
     "Saturation",
     "Signal",
     "SimulationError",
+    "SimulationInterrupted",
     "Sine",
     "Sink",
     "Source",
