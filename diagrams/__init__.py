@@ -12,13 +12,14 @@ from .diagram import Diagram
 from .drawing import draw_diagram, to_dot
 from .engine import Engine
 from .plotting import plot_signals
-from .result import SimulationResult, load_result
+from .result import ResultFileError, SimulationResult, load_result
 from .simulator import simulate
 
 __all__ = [
     "BuiltDiagram",
     "Diagram",
     "Engine",
+    "ResultFileError",
     "SimulationResult",
     "build_diagram",
     "draw_diagram",
