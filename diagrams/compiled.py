@@ -376,7 +376,10 @@ class CompiledDiagram:
                    "ode": ode}
             self._integrators[key] = ca.integrator(
                 "cvodes_segment", "cvodes", dae, 0.0, list(tau[1:]),
-                {"reltol": rtol, "abstol": atol, "max_num_steps": 100000})
+                {"reltol": rtol, "abstol": atol, "max_num_steps": 100000,
+                 # a failure is reported once, by the runner, with the block and time;
+                 # CasADi would otherwise print a warning per rejected evaluation
+                 "show_eval_warnings": False, "disable_internal_warnings": True})
         return self._integrators[key]
 
     def run_cvodes(self, x0: np.ndarray, ta: float, tb: float, t_eval: np.ndarray,

@@ -84,6 +84,11 @@ class Diagram:
                                   "twice; create a second instance for a second copy")
             if block is self:
                 raise WiringError(f"diagram '{self.name}' cannot contain itself")
+            if isinstance(block, Diagram) and block._contains(self):
+                raise WiringError(
+                    f"diagram '{self.name}': cannot add diagram '{block.name}', which already "
+                    f"contains '{self.name}' (a diagram cannot be inside itself); build a "
+                    "second instance instead")
             if getattr(block, "_name", None) is None:
                 base = block.name
                 k = self._counts.get(base, 0)
@@ -98,6 +103,19 @@ class Diagram:
                     "give each block a unique name=")
             self.blocks[block.name] = block
         return blocks[0] if len(blocks) == 1 else blocks
+
+    def _contains(self, other: Diagram) -> bool:
+        """Whether ``other`` is this diagram or inside it, at any depth."""
+        seen: set[int] = set()
+        stack: list[Diagram] = [self]
+        while stack:
+            d = stack.pop()
+            if d is other:
+                return True
+            if id(d) not in seen:
+                seen.add(id(d))
+                stack.extend(b for b in d.blocks.values() if isinstance(b, Diagram))
+        return False
 
     def __getitem__(self, name: str) -> Block | Diagram:
         try:

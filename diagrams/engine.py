@@ -49,6 +49,25 @@ def _reshaping(method: Any, shape: tuple[int, ...], with_xd: bool, ravel: bool) 
     return call
 
 
+def _is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number or an array of them (bools and ints count)."""
+    if isinstance(value, float):
+        return True
+    try:
+        return np.asarray(value).dtype.kind in "biuf"
+    except Exception:  # an object numpy cannot even look at
+        return False
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    text = text if len(text) <= 60 else text[:57] + "..."
+    kind = type(value).__name__
+    if isinstance(value, (np.ndarray, np.generic)):
+        kind += f" of dtype {value.dtype}"
+    return f"a {kind}: {text}"
+
+
 def _values(u: tuple, block: Block) -> str:
     return ", ".join(f"{n}={np.array2string(np.asarray(v), precision=6)}"
                      for n, v in zip(block.inputs, u))
@@ -195,6 +214,10 @@ class Engine:
                     raise BlockError("output() returned a Python list/tuple for one port; "
                                      "return an array (xp.asarray(...))",
                                      block=leaf.name, port=port.name)
+                if not _is_real(value):
+                    raise BlockError(f"output() returned {_describe(value)} at t = {t:.9g} s; "
+                                     "a port carries real numbers: return a float or a "
+                                     "float array", block=leaf.name, port=port.name)
                 if np.shape(value) != port.shape:
                     raise BlockError(f"output() returned shape {np.shape(value)}, the port "
                                      f"declares {port.shape}", block=leaf.name, port=port.name)
@@ -226,10 +249,22 @@ class Engine:
             u = tuple(s[i] for i in leaf.input_slots)
             xc = x[sl].reshape(b.state_shape)
             p = self.params[leaf.index]
-            if b.category == "continuous":
-                d = b.derivative(t, xc, u, p, self.xp)
-            else:
-                d = b.derivative(t, xc, self.xd[self.discrete_index(leaf)], u, p, self.xp)
+            try:
+                if b.category == "continuous":
+                    d = b.derivative(t, xc, u, p, self.xp)
+                else:
+                    d = b.derivative(t, xc, self.xd[self.discrete_index(leaf)], u, p, self.xp)
+            except BlockError:
+                raise
+            except Exception as exc:
+                raise SimulationError(
+                    f"block '{leaf.name}': derivative() raised {type(exc).__name__}: {exc} "
+                    f"at t = {t:.9g} s (state {np.array2string(xc, precision=8)}, inputs: "
+                    f"{_values(u, b) or 'none'})", time=t, block=leaf.name) from exc
+            if not _is_real(d):
+                raise BlockError(f"derivative() returned {_describe(d)} at t = {t:.9g} s; "
+                                 "return a float array of the state's shape",
+                                 block=leaf.name, port="state")
             if np.shape(d) != b.state_shape:
                 raise BlockError(f"derivative() returned shape {np.shape(d)}, the state is "
                                  f"{b.state_shape}", block=leaf.name, port="state")

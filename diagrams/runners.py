@@ -22,9 +22,9 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
+import scipy.integrate
 
-from admittance.blocks.errors import SimulationError
+from admittance.blocks.errors import AdmittanceError, SimulationError
 
 from .engine import Engine
 from .result import SimulationResult
@@ -73,6 +73,20 @@ class _Log:
         self.rows.append(self.engine.signals[: self.engine.n_out])
         self.x.append(x)
         self.xd.append(list(self.engine.xd))
+
+    def drop_from(self, t: float) -> None:
+        """Forget the numeric rows at times ``>= t`` (the partial result stays finite)."""
+        k = len(self.t)
+        while k and self.t[k - 1] >= t:
+            k -= 1
+        for column in (self.t, self.rows, self.x, self.xd):
+            del column[k:]
+
+    def trim(self) -> None:
+        """Make the row lists equally long (an interrupt may stop :meth:`add` midway)."""
+        n = min(len(self.t), len(self.rows), len(self.x), len(self.xd))
+        for column in (self.t, self.rows, self.x, self.xd):
+            del column[n:]
 
     def add_chunk(self, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
         self.chunks.append((t, x, y, [v.copy() for v in self.engine.xd]))
@@ -133,6 +147,95 @@ def _stack(values: Any, shape: tuple[int, ...], n: int) -> np.ndarray:
     return np.array(values, dtype=float).reshape(n, *shape)
 
 
+class _Watch:
+    """Every step's outputs, checked for non-finite values a block of rows at a time.
+
+    The integration loop only keeps references (one list slice per step); the
+    check runs vectorized per signal every :attr:`EVERY` rows and whenever the
+    discrete states are about to change, so a NaN that reaches no state (a
+    Logger's input, say) is still reported at the step where it appeared,
+    without a per-stage cost on the hot path.
+    """
+
+    EVERY = 256
+
+    def __init__(self, engine: Engine, log: _Log):
+        self.engine = engine
+        self.log = log
+        self.t: list[float] = []
+        self.x: list[np.ndarray] = []
+        self.rows: list[list] = []
+
+    def push(self, t: float, x: np.ndarray) -> None:
+        """Keep the outputs just evaluated at ``(t, x)``."""
+        self.t.append(t)
+        self.x.append(x)
+        self.rows.append(self.engine.signals[: self.engine.n_out])
+        if len(self.t) >= self.EVERY:
+            self.check()
+
+    def check(self) -> None:
+        """Raise a :class:`SimulationError` at the first kept row with a non-finite output."""
+        rows = self.rows
+        first: tuple[int, int] | None = None
+        for j, column in enumerate(zip(*rows)):
+            values = np.array(column, dtype=float).reshape(len(rows), -1)
+            finite = np.isfinite(values).all(axis=1)
+            if not finite.all():
+                i = int(np.argmin(finite))
+                if first is None or i < first[0]:
+                    first = (i, j)
+        if first is not None:
+            self._raise(*first)
+        self.t, self.x, self.rows = [], [], []
+
+    def _raise(self, i: int, slot: int) -> None:
+        t, x = self.t[i], self.x[i]
+        self.log.drop_from(t)
+        last, last_t = (self.rows[i - 1], self.t[i - 1]) if i else _last(self.log)
+        self.engine.checked_outputs(t, x, last, last_t)  # names the block, port and inputs
+        block, _, port = self.engine.built.slot_names[slot].rpartition(".")
+        raise SimulationError(f"non-finite value in output '{port}' of block '{block}' at "
+                              f"t = {t:.9g} s, not reproduced when the outputs were "
+                              "re-evaluated (does a block keep hidden state?)",
+                              time=t, block=block, port=port)
+
+
+def _diagnose_exception(engine: Engine, log: _Log, watch: _Watch | None, t: float,
+                        x: np.ndarray, h: float, exc: Exception) -> None:
+    """A block method raised during the RK4 step from ``t``: name the block and the time."""
+    if watch is not None:
+        watch.check()  # a NaN before the exception is the likelier cause: report it first
+    last, last_t = _last(log)
+    k1 = engine.checked_rhs(t, x, last, last_t)  # the checked methods name block and method
+    k2 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k1, last, last_t)
+    k3 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k2, last, last_t)
+    engine.checked_rhs(t + h, x + h * k3, last, last_t)
+    raise SimulationError(f"{type(exc).__name__}: {exc}, raised in the step from t = {t:.9g} "
+                          "s; a checked re-run of the step did not raise it again (does a "
+                          "block keep hidden state?)", time=t) from exc
+
+
+def _march_checked(engine: Engine, t: float, x: np.ndarray, t_end: float,
+                   steps: int = 200) -> None:
+    """Integrate ``[t, t_end]`` in small checked RK4 steps to find a non-finite value.
+
+    Used after an adaptive solver gave up: a block whose output or derivative
+    turns non-finite (or raises) on the way is named by the checked methods.
+    Returns quietly if every value stayed finite.
+    """
+    h = (t_end - t) / steps
+    for i in range(steps):
+        ti = t + i * h
+        k1 = engine.checked_rhs(ti, x)
+        k2 = engine.checked_rhs(ti + 0.5 * h, x + 0.5 * h * k1)
+        k3 = engine.checked_rhs(ti + 0.5 * h, x + 0.5 * h * k2)
+        k4 = engine.checked_rhs(ti + h, x + h * k3)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if not np.isfinite(x).all():
+            return
+
+
 class _Schedule:
     """The intervals between update times, and the updates due at a time."""
 
@@ -157,6 +260,7 @@ def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
              events: list, *, dt: float, log_every: int, **_: Any) -> int:
     rhs = engine.rhs
     sched = _Schedule(events, t0, t1)
+    watch = _Watch(engine, log)
     step = 0
     nfev = 0
     t = t0
@@ -164,20 +268,27 @@ def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
         x = sched.update(engine, log, ta, x)
         n = max(1, math.ceil((tb - ta) / dt - 1e-9))
         h = (tb - ta) / n
-        for i in range(n):
-            t = ta + i * h
-            k1 = rhs(t, x)
-            if i == 0 or step % log_every == 0:
-                log.add(t, x)
-            k2 = rhs(t + 0.5 * h, x + (0.5 * h) * k1)
-            k3 = rhs(t + 0.5 * h, x + (0.5 * h) * k2)
-            k4 = rhs(t + h, x + h * k3)
-            x_new = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-            nfev += 4
-            step += 1
-            if not np.isfinite(x_new).all():
-                _diagnose_rk4(engine, log, t, x, h, x_new)
-            x = x_new
+        try:  # free until something raises: the step loop pays nothing for it
+            for i in range(n):
+                t = ta + i * h
+                k1 = rhs(t, x)
+                watch.push(t, x)
+                if i == 0 or step % log_every == 0:
+                    log.add(t, x)
+                k2 = rhs(t + 0.5 * h, x + (0.5 * h) * k1)
+                k3 = rhs(t + 0.5 * h, x + (0.5 * h) * k2)
+                k4 = rhs(t + h, x + h * k3)
+                x_new = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                nfev += 4
+                step += 1
+                if not np.isfinite(x_new).all():
+                    _diagnose_rk4(engine, log, watch, t, x, h, x_new)
+                x = x_new
+        except AdmittanceError:
+            raise
+        except Exception as exc:  # a block method raised: say which, where and when
+            _diagnose_exception(engine, log, watch, t, x, h, exc)
+        watch.check()  # before the discrete states change
     x = sched.update(engine, log, t1, x)
     engine.checked_outputs(t1, x, *_last(log))
     log.add(t1, x)
@@ -228,14 +339,13 @@ def _run_cvodes(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
         t_eval = np.concatenate([[ta], inside, [tb]])
         try:
             states, ys, x_new = compiled.run_cvodes(x, ta, tb, t_eval, rtol, atol)
+            failure = None
+            if not (np.isfinite(states).all() and np.isfinite(ys).all()):
+                failure = "it returned non-finite values"
         except RuntimeError as exc:  # CVODES gave up (e.g. a non-finite derivative)
-            engine.checked_rhs(ta, x)
-            raise SimulationError(f"CVODES failed between t = {ta:.9g} and {tb:.9g} s: {exc}",
-                                  time=ta) from exc
-        if not (np.isfinite(states).all() and np.isfinite(ys).all()):
-            engine.checked_rhs(ta, x)
-            raise SimulationError(f"CVODES produced non-finite values between t = {ta:.9g} "
-                                  f"and {tb:.9g} s", time=ta)
+            failure = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+        if failure is not None:
+            _locate_cvodes_failure(engine, log, compiled, x, t_eval, rtol, atol, failure)
         log.add_chunk(t_eval[:-1], states[:-1], ys[:-1])
         x = x_new
     x = sched.update(engine, log, t1, x)
@@ -244,17 +354,39 @@ def _run_cvodes(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
     return 0
 
 
+def _locate_cvodes_failure(engine: Engine, log: _Log, compiled: Any, x: np.ndarray,
+                           t_eval: np.ndarray, rtol: float, atol: float, failure: str) -> None:
+    """Re-run a failed CVODES segment one log interval at a time, keeping every good row,
+    then search the failed interval with checked steps to name the block."""
+    for ta, tb in itertools.pairwise(t_eval):
+        try:
+            states, ys, x_new = compiled.run_cvodes(x, ta, tb, np.array([ta, tb]), rtol, atol)
+            ok = np.isfinite(states).all() and np.isfinite(ys).all()
+        except RuntimeError:
+            ok = False
+        if not ok:
+            _march_checked(engine, ta, x, tb)
+            raise SimulationError(
+                f"CVODES failed between t = {ta:.9g} and {tb:.9g} s ({failure}); every "
+                "block's outputs and derivatives stayed finite in a checked re-run of that "
+                "interval, so the loop is probably too stiff or fast for the tolerances: "
+                "loosen rtol/atol, or check the gains", time=ta)
+        log.add_chunk(np.array([ta]), states[:1], ys[:1])
+        x = x_new
+
+
 def _last(log: _Log) -> tuple[list | None, float | None]:
     return (log.rows[-1], log.t[-1]) if log.rows else (None, None)
 
 
-def _diagnose_rk4(engine: Engine, log: _Log, t: float, x: np.ndarray, h: float,
-                  x_new: np.ndarray) -> None:
+def _diagnose_rk4(engine: Engine, log: _Log, watch: _Watch | None, t: float,
+                  x: np.ndarray, h: float, x_new: np.ndarray) -> None:
+    if watch is not None:
+        watch.check()  # a non-finite output before this step is the first symptom
     # The row logged at the start of this step may already hold the first
     # non-finite output: drop it, so the partial result is finite throughout.
     if log.t and log.t[-1] == t and not all(np.all(np.isfinite(v)) for v in log.rows[-1]):
-        for column in (log.t, log.rows, log.x, log.xd):
-            column.pop()
+        log.drop_from(t)
     last, last_t = _last(log)
     k1 = engine.checked_rhs(t, x, last, last_t)
     k2 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k1, last, last_t)
@@ -275,10 +407,18 @@ def _raise_state(engine: Engine, t: float, x_good: np.ndarray, x_bad: np.ndarray
         "size or use solver='adaptive' with a stiff method", time=t, block=block, port="state")
 
 
+#: The integrators of :func:`scipy.integrate.solve_ivp`, by the names it accepts.
+ADAPTIVE_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+
 def _run_adaptive(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
                   events: list, *, method: str, rtol: float, atol: float, max_step: float,
                   log_dt: float | None, **_: Any) -> int:
+    """scipy's integrators between update times, stepped here (as ``solve_ivp`` does) so
+    that every accepted step is logged as it is taken and a failure keeps them."""
+    solver_class = getattr(scipy.integrate, method)
     sched = _Schedule(events, t0, t1)
+    watch = _Watch(engine, log)
     grid = None
     if log_dt is not None:
         n = math.floor((t1 - t0) / log_dt + 1e-9)
@@ -286,33 +426,72 @@ def _run_adaptive(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float
     nfev = 0
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
+        engine.outputs(ta, x)
+        log.add(ta, x)
+        watch.push(ta, x)
         t_eval = None
         if grid is not None:
-            inside = grid[(grid >= ta) & (grid < tb - 1e-12 * max(1.0, abs(tb)))]
-            t_eval = np.concatenate([inside if len(inside) and inside[0] == ta
-                                     else np.r_[ta, inside], [tb]])
-        sol = solve_ivp(engine.rhs, (ta, tb), x, method=method, t_eval=t_eval, rtol=rtol,
-                        atol=atol, max_step=max_step)
-        nfev += sol.nfev
-        ys = sol.y.T
-        finite = np.isfinite(ys).all(axis=1)
-        n_good = len(finite) if finite.all() else int(np.argmin(finite))
-        for ti, yi in zip(sol.t[: min(n_good, len(sol.t) - 1)], ys[: n_good]):
-            engine.outputs(ti, yi)
-            log.add(float(ti), yi)
-        if not sol.success or n_good < len(finite):
-            t_bad = float(sol.t[-1]) if sol.t.size else ta
-            last, last_t = _last(log)
-            if log.x:
-                engine.checked_rhs(last_t, log.x[-1], last, last_t)
-            raise SimulationError(
-                f"solve_ivp ({method}) failed between t = {ta:.9g} and {tb:.9g} s near "
-                f"t = {t_bad:.9g} s: {sol.message}; every block's outputs and derivatives "
-                f"were finite at the last logged time t = {last_t}. A stiff loop needs "
-                "method='BDF' or 'Radau' or 'LSODA'; a diverging one needs other gains",
-                time=t_bad, result=None)
-        x = ys[-1]
+            t_eval = grid[(grid > ta) & (grid < tb - 1e-12 * max(1.0, abs(tb)))]
+        k = 0
+        solver = None
+        try:
+            solver = solver_class(engine.rhs, ta, x, tb, rtol=rtol, atol=atol,
+                                  max_step=max_step)
+            while solver.status == "running":
+                message = solver.step()
+                if solver.status == "failed" or not np.isfinite(solver.y).all():
+                    _adaptive_failed(engine, log, watch, method, ta, tb, solver, message)
+                if t_eval is None:
+                    new_t = [solver.t] if solver.t < tb else []
+                    new_y = [solver.y]
+                else:
+                    stop = int(np.searchsorted(t_eval, solver.t, side="right"))
+                    new_t = t_eval[k:stop]
+                    new_y = solver.dense_output()(new_t).T if len(new_t) else []
+                    k = stop
+                for ti, yi in zip(new_t, new_y):
+                    engine.outputs(float(ti), yi)
+                    log.add(float(ti), yi)
+                    watch.push(float(ti), yi)
+        except AdmittanceError:
+            raise
+        except Exception as exc:  # a block method raised inside the solver
+            watch.check()
+            if solver is not None:
+                t_ok, x_ok = solver.t, solver.y
+                _march_checked(engine, t_ok, x_ok, t_ok + _trial_span(solver, tb))
+            t_last = log.t[-1]
+            raise SimulationError(f"{type(exc).__name__}: {exc}, raised inside solve_ivp "
+                                  f"({method}) after t = {t_last:.9g} s; a checked re-run "
+                                  "did not raise it again", time=t_last) from exc
+        nfev += solver.nfev
+        x = solver.y
+        watch.check()  # before the discrete states change
     x = sched.update(engine, log, t1, x)
     engine.checked_outputs(t1, x, *_last(log))
     log.add(t1, x)
     return nfev
+
+
+def _trial_span(solver: Any, tb: float) -> float:
+    """How far past its last accepted time a scipy solver may have evaluated."""
+    h = max(float(getattr(solver, "h_abs", 0.0) or 0.0), 2.0 * float(solver.step_size or 0.0),
+            1e-9 * max(1.0, abs(solver.t)))
+    return min(tb - solver.t, 2.0 * h)
+
+
+def _adaptive_failed(engine: Engine, log: _Log, watch: _Watch, method: str, ta: float,
+                     tb: float, solver: Any, message: str | None) -> None:
+    """The solver gave up or went non-finite after its last accepted step: find out why."""
+    watch.check()
+    t_ok, x_ok = solver.t, solver.y
+    if not np.isfinite(x_ok).all():  # the step was accepted with a non-finite state
+        t_ok, x_ok = log.t[-1], log.x[-1]
+    span = min(tb - t_ok, _trial_span(solver, tb))
+    _march_checked(engine, t_ok, x_ok, t_ok + span)
+    raise SimulationError(
+        f"solve_ivp ({method}) failed between t = {ta:.9g} and {tb:.9g} s after "
+        f"t = {t_ok:.9g} s: {message or 'the state became non-finite'}; every block's "
+        f"outputs and derivatives stayed finite in a checked re-run from t = {t_ok:.9g} "
+        f"to {t_ok + span:.9g} s. A stiff loop needs method='BDF', 'Radau' or 'LSODA'; "
+        "a diverging one needs other gains", time=t_ok)

@@ -42,31 +42,52 @@ Solvers
     every multiple of ``log_dt`` (or at the solver's own steps when
     ``log_dt`` is None), at every update time and at ``t_final``.
 
-Non-finite values
------------------
-After each step (RK4) or each solver segment (adaptive) the state is
-checked; if any entry is NaN or Inf, the step is re-run with every block's
-outputs and derivatives checked, which finds the first block and port that
-produced it.  The :class:`~admittance.blocks.errors.SimulationError` names
-them, the time and the last finite values, and carries the partial result
-up to the last good time (``err.result``).
+Faults
+------
+A simulation that cannot go on stops with a
+:class:`~admittance.blocks.errors.SimulationError` that names the block, the
+method or port and the time, and carries the partial result up to the last
+good time (``err.result``, finite throughout, ``meta["status"] == "failed"``):
+
+* **a non-finite state** after an RK4 step (or an adaptive solver that gives
+  up): the step is re-run with every block's outputs and derivatives checked,
+  which finds the first block and port that produced the value;
+* **a non-finite output** that reaches no state (a Logger's input, a signal
+  only logged): the outputs of every RK4 step (of every logged row, under the
+  adaptive solver) are kept by reference and checked a block of rows at a
+  time, and before every discrete update, so it is reported at the step where
+  it appeared even when it lasted a single step; the hot loop pays one list
+  append per step for it, not a check per stage;
+* **an exception inside a block method** (``output``, ``derivative``,
+  ``update``): the error says which block and method raised what, and at
+  which time; the original exception is its ``__cause__``;
+* **CVODES** failing: the segment is re-run one log interval at a time to keep
+  every good row, and the failed interval is searched with checked steps.
+
+Ctrl-C raises :class:`~admittance.blocks.errors.SimulationInterrupted`, a
+``KeyboardInterrupt`` that carries the partial result.  A run whose log would
+not fit in the memory available is refused before it starts, with the
+``log_every`` that would fit.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
+import os
 import time as _time
 from collections.abc import Mapping
 from typing import Any
 
 from admittance.blocks import __version__
-from admittance.blocks.errors import BlockError, SimulationError
+from admittance.blocks.errors import BlockError, SimulationError, SimulationInterrupted
 
 from .build import BuiltDiagram
 from .diagram import Diagram
 from .engine import Engine
 from .result import SimulationResult
 from .runners import (
+    ADAPTIVE_METHODS,
     _event_times,
     _Log,
     _run_adaptive,
@@ -168,25 +189,35 @@ def simulate(
     3.0
     """
     built = diagram if isinstance(diagram, BuiltDiagram) else diagram.build()
-    if not (math.isfinite(t_start) and math.isfinite(t_final) and t_final > t_start):
-        raise ValueError(f"need finite t_final > t_start, got t_start={t_start}, "
-                         f"t_final={t_final}")
+    t_start = _real("t_start", t_start)
+    t_final = _real("t_final", t_final)
+    if not t_final > t_start:
+        raise ValueError(f"need t_final > t_start, got t_start={t_start}, t_final={t_final}")
     if solver not in ("rk4", "adaptive", "cvodes"):
         raise ValueError(f"solver must be 'rk4', 'adaptive' or 'cvodes', got {solver!r}")
     if solver == "cvodes" and backend != "compiled":
         raise ValueError("solver='cvodes' integrates the traced diagram: use backend='compiled'")
-    if solver == "rk4" and not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be positive and finite, got {dt!r}")
-    if int(log_every) < 1:
-        raise ValueError(f"log_every must be a positive integer, got {log_every!r}")
-    if log_dt is not None and not (math.isfinite(log_dt) and log_dt > 0):
-        raise ValueError(f"log_dt must be positive and finite, got {log_dt!r}")
+    if solver == "rk4":
+        dt = _positive("dt", dt)
+    if isinstance(log_every, bool) or not isinstance(log_every, numbers.Integral) \
+            or log_every < 1:
+        raise ValueError(f"log_every must be a positive whole number (log every "
+                         f"log_every-th step), got {log_every!r}")
+    if log_dt is not None:
+        log_dt = _positive("log_dt", log_dt)
+    if solver != "rk4":
+        rtol, atol = _positive("rtol", rtol), _positive("atol", atol)
+        max_step = _positive("max_step", max_step, allow_inf=True)
+    if solver == "adaptive" and method not in ADAPTIVE_METHODS:
+        raise ValueError(f"method must be one of {', '.join(ADAPTIVE_METHODS)} (the "
+                         f"integrators of scipy's solve_ivp), got {method!r}")
     if backend not in ("numeric", "compiled"):
         raise ValueError(f"backend must be 'numeric' or 'compiled', got {backend!r}")
     if graph not in ("SX", "MX"):
         raise ValueError(f"graph must be 'SX' or 'MX', got {graph!r}")
     if backend == "compiled" and solver == "adaptive":
         raise ValueError("the compiled backend integrates with solver='rk4' or 'cvodes'")
+    _check_log_fits(built, t_final - t_start, solver, dt, int(log_every), log_dt)
 
     compiled = None
     if backend == "compiled":
@@ -230,25 +261,104 @@ def simulate(
         meta.update(method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt)
 
     start = _time.perf_counter()
-    # First evaluation fully checked: shapes, counts and finiteness of every value.
-    engine.checked_rhs(t_start, x)
     run = _run_rk4 if solver == "rk4" else _run_adaptive
     if compiled is not None:
         run = _run_rk4_compiled if solver == "rk4" else _run_cvodes
     elif solver == "cvodes":  # could not trace: scipy's BDF is the numeric stiff solver
         run, method = _run_adaptive, "BDF"
+
+    def partial(status: str, error: BaseException) -> SimulationResult:
+        log.trim()
+        meta.update(status=status, error=str(error), wall_time=_time.perf_counter() - start)
+        return log.result(meta)
+
+    # First evaluation fully checked: shapes, counts and finiteness of every value
+    # (a block that breaks its own declaration raises BlockError here, before any run).
+    engine.checked_rhs(t_start, x)
     try:
         nfev = run(engine, log, x, t_start, t_final, events, dt=dt, log_every=int(log_every),
                    method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt,
                    compiled=compiled)
-    except (SimulationError, BlockError) as err:
-        meta.update(status="failed", error=str(err), wall_time=_time.perf_counter() - start)
-        partial = log.result(meta)
-        if isinstance(err, SimulationError):
-            err.result = partial
-            raise
+    except SimulationError as err:
+        err.result = partial("failed", err)
+        raise
+    except BlockError as err:
         raise SimulationError(str(err), time=log.t[-1] if log.t else t_start,
-                              block=err.block, port=err.port, result=partial) from err
+                              block=err.block, port=err.port,
+                              result=partial("failed", err)) from err
+    except KeyboardInterrupt as exc:
+        result = partial("interrupted", exc)
+        t_last = float(result.t[-1]) if len(result.t) else t_start
+        raise SimulationInterrupted(
+            f"simulation of diagram '{built.name}' interrupted after t = {t_last:.9g} s; "
+            "the result up to there is in the exception's .result", time=t_last,
+            result=result) from None
+    except Exception as exc:  # raised outside the checked re-runs (e.g. at an update time)
+        t_last = log.t[-1] if log.t else t_start
+        raise SimulationError(f"{type(exc).__name__}: {exc}, raised after t = {t_last:.9g} s "
+                              f"in diagram '{built.name}'", time=t_last,
+                              result=partial("failed", exc)) from exc
     meta.update(status="ok", n_evaluations=nfev, wall_time=_time.perf_counter() - start)
     return log.result(meta)
 
+
+def _real(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) \
+            or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number of seconds, got {value!r}")
+    return float(value)
+
+
+def _positive(name: str, value: Any, *, allow_inf: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not value > 0 \
+            or not (allow_inf or math.isfinite(value)):
+        rule = "positive" if allow_inf else "positive and finite"
+        raise ValueError(f"{name} must be {rule}, got {value!r}")
+    return float(value)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or None."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def log_bytes_per_row(built: BuiltDiagram) -> int:
+    """An upper estimate of the memory one logged row takes until the result is built:
+    a reference to each output (a small array object, ~100 bytes, plus its data), the
+    state, and the stacked copy of every value in the result."""
+    sizes = [int(math.prod(shape)) for shape in built.slot_shapes[: built.n_outputs]]
+    nx = sum(int(math.prod(leaf.block.state_shape)) for leaf in built.leaves
+             if leaf.block.category in ("continuous", "hybrid"))
+    nd = sum(int(math.prod(leaf.block.discrete_shape)) for leaf in built.leaves
+             if leaf.block.category in ("discrete", "hybrid"))
+    return sum(16 * n + 104 for n in sizes) + 16 * nx + 112 + 8 * nd + 64
+
+
+def _check_log_fits(built: BuiltDiagram, span: float, solver: str, dt: float,
+                    log_every: int, log_dt: float | None) -> None:
+    """Refuse, before it runs, a simulation whose log cannot fit in memory."""
+    if solver == "rk4":
+        rows = span / dt / log_every
+    elif log_dt is not None:
+        rows = span / log_dt
+    else:
+        return  # the adaptive solver's own steps: not known in advance
+    need = rows * log_bytes_per_row(built)
+    have = available_memory()
+    if have is not None and need > 0.8 * have:
+        fix = (f"log fewer rows (log_every={math.ceil(log_every * need / (0.2 * have))})"
+               if solver == "rk4" else "use a coarser log_dt")
+        raise ValueError(f"the log of this run would need about {need / 2**30:.3g} GiB "
+                         f"({rows:.3g} rows of diagram '{built.name}'), more than the "
+                         f"{have / 2**30:.3g} GiB of memory available: {fix}, or shorten "
+                         "the run")
