@@ -14,11 +14,17 @@ from .engine import Engine
 from .plotting import plot_signals
 from .result import ResultFileError, SimulationResult, load_result
 from .simulator import simulate
+from .solvers import CVODES, RK4, Adaptive, Compiled, Numeric
 
 __all__ = [
+    "CVODES",
+    "RK4",
+    "Adaptive",
     "BuiltDiagram",
+    "Compiled",
     "Diagram",
     "Engine",
+    "Numeric",
     "ResultFileError",
     "SimulationResult",
     "build_diagram",

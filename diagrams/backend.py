@@ -12,6 +12,7 @@ traces once and, with ``jit``, compiles one C library.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from typing import Any
 
@@ -21,7 +22,7 @@ from .build import BuiltDiagram
 from .codegen import CompilerError
 from .compiled import BackendWarning, CompiledDiagram, UntraceableBlockError
 
-__all__ = ["compile_or_warn"]
+__all__ = ["compile_or_warn", "forget", "traced"]
 
 
 def _numeric_keys(built: BuiltDiagram, params: Any) -> tuple[str, ...] | None:
@@ -46,42 +47,67 @@ def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool, graph: str = "S
     """The compiled diagram, checked at the initial state, or ``None`` after a
     :class:`BackendWarning` saying why not.
 
-    The compiled diagram is cached on ``built`` per ``jit``, ``graph`` and
-    set of overridden parameters: when every override is a numeric array,
-    those parameters are traced as symbols (inputs of the functions and of
-    the C code) and the cached diagram is rebound to the values, so a sweep
-    over them traces and compiles once.  Other overrides (layers, callables)
-    are baked in as constants and not cached, and so are numeric ones when
-    the symbolic trace fails or disagrees with the numeric engine (a block
-    that reads a parameter with ``float()``).
+    The compiled diagram is cached per built diagram, ``jit``, ``graph`` and
+    set of overridden parameters (:func:`traced`): when every override is a
+    numeric array, those parameters are traced as symbols (inputs of the
+    functions and of the C code) and the cached diagram is rebound to the
+    values, so a sweep over them traces and compiles once.  Other overrides
+    (layers, callables) are baked in as constants and not cached, and so are
+    numeric ones when the symbolic trace fails or disagrees with the numeric
+    engine (a block that reads a parameter with ``float()``).
 
     The returned diagram's engine holds the initial discrete states; it is
     checked with :meth:`CompiledDiagram.verify
     <admittance.diagrams.compiled.CompiledDiagram.verify>` at ``t_start``.
     """
-    cache = built.__dict__.setdefault("_compiled", {})
     keys = _numeric_keys(built, params)
     reason = None
     for symbolic in ((True, False) if keys else (False,)):
-        entry = (jit, graph, keys) if symbolic or not params else None
+        cacheable = symbolic or not params
         try:
-            if entry is None:
-                compiled = _compile(built, params, jit, graph, ())  # values as constants
+            if cacheable:
+                shared = traced(built, jit, graph, keys or ())
+                compiled = shared.bound(params) if params else shared
             else:
-                if entry not in cache:
-                    cache[entry] = _compile(built, None, jit, graph, keys or ())
-                compiled = cache[entry].bound(params) if params else cache[entry]
-            eng = compiled.engine
-            eng.xd = [leaf.block.initial_discrete.copy() for leaf in eng.discrete_leaves]
-            eng.set_discrete(initial_discrete)
-            compiled.verify(t_start, eng.initial_state(initial_state))
+                compiled = _compile(built, params, jit, graph, ())  # values as constants
+            compiled.engine.reset_discrete(initial_discrete)
+            compiled.verify(t_start, compiled.engine.initial_state(initial_state))
             return compiled
         except UntraceableBlockError as exc:
-            cache.pop(entry, None)
+            if cacheable:
+                forget(built, jit, graph, keys or ())
             reason = exc
     warnings.warn(f"{reason}; running the numeric backend instead", BackendWarning,
                   stacklevel=3)
     return None
+
+
+def traced(built: BuiltDiagram, jit: bool, graph: str,
+           symbolic: tuple[str, ...] = ()) -> CompiledDiagram:
+    """The diagram traced with the parameters ``symbolic`` as symbols, cached.
+
+    The one place that decides what runs compiled: :func:`compile_or_warn`
+    (``simulate``) and :func:`~admittance.diagrams.simulate_batch` both come
+    here, so a batch after a run of the same diagram and keys traces nothing.
+    Without a C compiler, ``jit`` warns and the diagram runs in CasADi's
+    virtual machine.  Raises :class:`UntraceableBlockError` if it cannot be
+    traced.
+    """
+    entries = built.compiled_cache  # lives as long as the built diagram does
+    key = (jit, graph, tuple(symbolic))
+    if key not in entries:
+        entries[key] = _compile(built, None, jit, graph, tuple(symbolic))
+        return entries[key]
+    compiled = entries[key]
+    info = compiled.compile_info
+    if info is not None and not info.cached:  # this call compiles nothing: a cache hit
+        compiled.compile_info = dataclasses.replace(info, cached=True, seconds=0.0)
+    return compiled
+
+
+def forget(built: BuiltDiagram, jit: bool, graph: str, symbolic: tuple[str, ...] = ()) -> None:
+    """Drop a cached trace (one that failed its check against the numeric engine)."""
+    built.compiled_cache.pop((jit, graph, tuple(symbolic)), None)
 
 
 def _compile(built: BuiltDiagram, params: Any, jit: bool, graph: str,

@@ -19,6 +19,7 @@ import numpy as np
 from admittance.blocks import __version__
 from admittance.blocks.errors import SimulationError
 
+from .backend import traced
 from .build import BuiltDiagram
 from .diagram import Diagram
 from .result import SimulationResult
@@ -99,26 +100,11 @@ def simulate_batch(
     return _vectorized(built, t_final, keys, params, initial_states, dt, int(log_every), jit)
 
 
-def _compiled(built: BuiltDiagram, keys: tuple[str, ...], jit: bool) -> Any:
-    """The diagram traced with ``keys`` symbolic; in C when ``jit`` and a compiler exist."""
-    import warnings
-
-    from .codegen import CompilerError
-    from .compiled import BackendWarning, CompiledDiagram
-
-    try:
-        return CompiledDiagram(built, symbolic=keys, jit=jit)
-    except CompilerError as exc:
-        warnings.warn(f"{exc}; the batch runs in CasADi's virtual machine", BackendWarning,
-                      stacklevel=4)
-        return CompiledDiagram(built, symbolic=keys)
-
-
 def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], params: list,
                 initial_states: list, dt: float, log_every: int, jit: bool
                 ) -> list[SimulationResult]:
     start = _time.perf_counter()
-    cd = _compiled(built, keys, jit)
+    cd = traced(built, jit, "SX", keys)
     compile_time = _time.perf_counter() - start
     B = len(params)
     P, X0 = [], []
@@ -155,7 +141,6 @@ def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], para
     wall = _time.perf_counter() - start
     results = []
     for b in range(B):
-        cd.p_value = P[:, b]
         states = np.concatenate([X0[b].reshape(-1, 1), XS[:, b, :-1]], axis=1).T
         x_end = XS[:, b, -1]
         if not (np.isfinite(x_end).all() and np.isfinite(YS[:, b]).all()):
@@ -166,7 +151,7 @@ def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], para
         keep = np.arange(n) % log_every == 0
         log.add_chunk(times[keep], states[keep], YS[:, b, :].T[keep])
         log.add_chunk(np.array([t_final]), x_end.reshape(1, -1),
-                      cd.output_row(t_final, x_end).reshape(1, -1))
+                      cd.output_row(t_final, x_end, P[:, b]).reshape(1, -1))
         meta = {"diagram": built.name, "solver": "rk4", "backend": "compiled-batch",
                 "dt": h, "log_every": log_every, "t_start": 0.0, "t_final": t_final,
                 "version": __version__, "batch_size": B, "copy": b,

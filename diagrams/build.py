@@ -64,6 +64,15 @@ class BuiltDiagram:
     groups: list[tuple[Leaf, tuple[int, ...]]]
     aliases: dict[str, int]
     diagram: Diagram
+    # the traced (compiled) forms of this diagram, by (jit, graph, symbolic keys):
+    # filled and read by admittance.diagrams.backend only
+    _compiled: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    @property
+    def compiled_cache(self) -> dict:
+        """The compiled forms of this diagram kept for reuse (see
+        :func:`admittance.diagrams.backend.traced`)."""
+        return self._compiled
 
     @property
     def n_outputs(self) -> int:

@@ -30,14 +30,15 @@ import casadi as ca
 import numpy as np
 
 from admittance.blocks.errors import AdmittanceError
-from admittance.blocks.evaluate import call_output, output_tuple
 from admittance.blocks.namespaces import BufferedFunction, casadi_xp, to_casadi
 
 from .build import BuiltDiagram
 from .codegen import CompileInfo, generate_source, load_library
 from .engine import Engine
+from .runners import rk4_step
 
-__all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError"]
+__all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError", "flat_column",
+           "port_view"]
 
 
 class UntraceableBlockError(AdmittanceError, TypeError):
@@ -54,7 +55,7 @@ class BackendWarning(UserWarning):
     """The compiled backend fell back to the numeric one (the message says why)."""
 
 
-def _view(sym: Any, shape: tuple[int, ...]) -> Any:
+def port_view(sym: Any, shape: tuple[int, ...]) -> Any:
     """A flat column of symbols seen with a port/state shape (numpy's row-major order)."""
     if len(shape) <= 1:
         return sym
@@ -62,7 +63,7 @@ def _view(sym: Any, shape: tuple[int, ...]) -> Any:
     return ca.reshape(sym, c, r).T
 
 
-def _flat(value: Any, shape: tuple[int, ...], what: str, block: str) -> Any:
+def flat_column(value: Any, shape: tuple[int, ...], what: str, block: str) -> Any:
     """A traced value as a flat column, checked against the declared shape."""
     v = to_casadi(value)
     size = int(np.prod(shape)) if shape else 1
@@ -150,7 +151,7 @@ class CompiledDiagram:
             sym = self.S.sym(key.replace(".", "_"), value.size)
             syms.append(sym)
             values = leaf_params[leaf.index].as_dict()
-            values[name] = _view(sym, value.shape)
+            values[name] = port_view(sym, value.shape)
             leaf_params[leaf.index] = type(leaf_params[leaf.index])(values)
         self.p = ca.vertcat(*syms) if syms else self.S.zeros(0, 1)
         self.t = self.S.sym("t")
@@ -159,55 +160,19 @@ class CompiledDiagram:
                    for k, leaf in enumerate(eng.discrete_leaves)]
         # zeros until computed, like the numeric engine: a split output group may
         # be handed inputs that this pass has not evaluated yet
-        signals: list[Any] = [ca.DM.zeros(int(np.prod(sh)), 1)
-                              for sh in built.slot_shapes[: built.n_outputs]]
-        signals += [_flat(c, np.shape(c), "constant", "<diagram>") for c in built.constants]
-        dindex = {leaf.index: k for k, leaf in enumerate(eng.discrete_leaves)}
-
-        def state(leaf: Any) -> Any:
-            if leaf.name not in eng.state_slices:
-                return None
-            sl = eng.state_slices[leaf.name]
-            return _view(self.x[sl.start:sl.stop], leaf.block.state_shape)
-
-        def dstate(leaf: Any) -> Any:
-            k = dindex.get(leaf.index)
-            return None if k is None else _view(self.xd[k], leaf.block.discrete_shape)
-
-        for leaf, ports in built.groups:
-            b = leaf.block
-            u = tuple(_view(signals[i], built.slot_shapes[i]) for i in leaf.input_slots)
-            p = leaf_params[leaf.index]
-            try:
-                values = output_tuple(b, call_output(b, self.t, state(leaf), dstate(leaf), u, p,
-                                                     casadi_xp))
-            except UntraceableBlockError:
-                raise
-            except Exception as exc:
-                raise UntraceableBlockError(leaf.name, f"output() raised {type(exc).__name__}: "
-                                            f"{exc}") from exc
-            outs = list(b.outputs.values())
-            for k in ports:
-                signals[leaf.output_slots[k]] = _flat(values[k], outs[k].shape,
-                                                      f"output '{outs[k].name}'", leaf.name)
-        derivs = []
-        for leaf in built.leaves:
-            if leaf.name not in eng.state_slices:
-                continue
-            b = leaf.block
-            u = tuple(_view(signals[i], built.slot_shapes[i]) for i in leaf.input_slots)
-            p = leaf_params[leaf.index]
-            try:
-                if b.category == "continuous":
-                    d = b.derivative(self.t, state(leaf), u, p, casadi_xp)
-                else:
-                    d = b.derivative(self.t, state(leaf), dstate(leaf), u, p, casadi_xp)
-            except Exception as exc:
-                raise UntraceableBlockError(leaf.name, f"derivative() raised "
-                                            f"{type(exc).__name__}: {exc}") from exc
-            derivs.append(_flat(d, b.state_shape, "derivative", leaf.name))
-        dx = ca.densify(ca.vertcat(*derivs)) if derivs else self.S.zeros(0, 1)
-        y = ca.densify(ca.vertcat(*signals[: built.n_outputs]))
+        shapes = built.slot_shapes
+        signals: list[Any] = [port_view(self.S.zeros(int(np.prod(sh)), 1), sh)
+                              for sh in shapes[: built.n_outputs]]
+        signals += [port_view(flat_column(c, np.shape(c), "constant", "<diagram>"),
+                              np.shape(c)) for c in built.constants]
+        xd = [port_view(self.xd[k], leaf.block.discrete_shape)
+              for k, leaf in enumerate(eng.discrete_leaves)]
+        dx = eng.trace(self.t, self.x, xd, leaf_params, casadi_xp, signals,
+                       self.S.zeros(eng.nx, 1), port_view)
+        dx = ca.densify(dx)
+        y = ca.densify(ca.vertcat(*[flat_column(signals[j], shapes[j], "output", "<diagram>")
+                                    for j in range(built.n_outputs)])) \
+            if built.n_outputs else self.S.zeros(0, 1)
         dx, y = self._used_discrete(dx, y)
         args = [self.t, self.x, self.xdu, self.p]
         # cse merges what blocks compute twice (a basis evaluated for two
@@ -250,12 +215,8 @@ class CompiledDiagram:
     def _rk4_step(self) -> ca.Function:
         """One RK4 step from ``(t_k, x_k)``, with the outputs at the step's start."""
         h = self.S.sym("h")
-        f, xdu, pp = self.rhs, self.xdu, self.p
-        k1 = f(self.t, self.x, xdu, pp)
-        k2 = f(self.t + h / 2, self.x + h / 2 * k1, xdu, pp)
-        k3 = f(self.t + h / 2, self.x + h / 2 * k2, xdu, pp)
-        k4 = f(self.t + h, self.x + h * k3, xdu, pp)
-        x_next = self.x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xdu, pp = self.xdu, self.p
+        x_next = rk4_step(lambda t, x: self.rhs(t, x, xdu, pp), self.t, self.x, h)
         return ca.Function("rk4_step", [self.x, self.t, h, xdu, pp],
                            [x_next, self.outputs(self.t, self.x, xdu, pp)], self._opts)
 
@@ -444,6 +405,9 @@ class CompiledDiagram:
         states = np.concatenate([x0.reshape(1, -1), xs[:-1]])
         return times, states, np.concatenate(ys_parts), xs[-1].copy()
 
-    def output_row(self, t: float, x: np.ndarray) -> np.ndarray:
-        return np.asarray(self.outputs(t, x, self.discrete_values(), self.p_value),
-                          dtype=float).ravel()
+    def output_row(self, t: float, x: np.ndarray, p_value: np.ndarray | None = None
+                   ) -> np.ndarray:
+        """The flat outputs at ``(t, x)`` (symbolic parameters ``p_value``, default this
+        diagram's)."""
+        p = self.p_value if p_value is None else p_value
+        return np.asarray(self.outputs(t, x, self.discrete_values(), p), dtype=float).ravel()

@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 
 from admittance.blocks.block import Block
-from admittance.blocks.errors import BlockError, SimulationError
-from admittance.blocks.evaluate import block_parameters, call_output, output_tuple
+from admittance.blocks.errors import AdmittanceError, BlockError, SimulationError
+from admittance.blocks.evaluate import block_parameters, output_tuple
 
 from .build import BuiltDiagram, Leaf
 
-__all__ = ["Engine"]
+__all__ = ["Engine", "Plan"]
 
 _KIND = {"source": 0, "function": 1, "continuous": 2, "discrete": 3, "hybrid": 4}
 
@@ -36,15 +36,20 @@ def _gatherer(slots: tuple[int, ...]) -> Any:
     return itemgetter(*slots)
 
 
-def _reshaping(method: Any, shape: tuple[int, ...], with_xd: bool, ravel: bool) -> Any:
+def _numpy_view(value: Any, shape: tuple[int, ...]) -> Any:
+    return value.reshape(shape)
+
+
+def _reshaping(method: Any, shape: tuple[int, ...], with_xd: bool, ravel: bool,
+               view: Any = _numpy_view) -> Any:
     """Wrap a method of a block with a matrix-shaped state (rare) to see that shape."""
     if with_xd:
         def call(t, x, xd, u, p, xp):
-            out = method(t, x.reshape(shape), xd, u, p, xp)
+            out = method(t, view(x, shape), xd, u, p, xp)
             return out.reshape(-1) if ravel else out
     else:
         def call(t, x, u, p, xp):
-            out = method(t, x.reshape(shape), u, p, xp)
+            out = method(t, view(x, shape), u, p, xp)
             return out.reshape(-1) if ravel else out
     return call
 
@@ -73,8 +78,35 @@ def _values(u: tuple, block: Block) -> str:
                      for n, v in zip(block.inputs, u))
 
 
+class Plan:
+    """The evaluation plan of a built diagram in one mode: what :meth:`Engine.walk` runs.
+
+    ``outputs`` has one tuple per output group, in evaluation order,
+    ``(kind, method, gather, params, state index, discrete index, store, post,
+    group)``; ``derivatives`` one per block with a continuous state, ``(kind,
+    method, gather, params, state index, discrete index, target, post,
+    leaf)``.  ``post`` is ``None`` on the hot path; the checked plan's
+    validates every value, the tracing plan's flattens CasADi values to the
+    declared shapes.  ``fail(where, method, t, u, exc)`` turns an exception
+    raised by a block method into the error to raise.
+    """
+
+    __slots__ = ("derivatives", "fail", "outputs")
+
+    def __init__(self, outputs: list, derivatives: list, fail: Any):
+        self.outputs = outputs
+        self.derivatives = derivatives
+        self.fail = fail
+
+
 class Engine:
     """Evaluate a built diagram at ``(t, x)`` with the discrete states ``xd``.
+
+    One walker (:meth:`walk`) runs the diagram's evaluation plan in three
+    modes: the hot numeric path (:meth:`outputs`, :meth:`rhs`), the checked
+    path that validates every value (:meth:`checked_outputs`,
+    :meth:`checked_rhs`; for the first evaluation and for diagnosis), and
+    tracing into CasADi (:meth:`trace`, used by the compiled backend).
 
     Parameters
     ----------
@@ -107,179 +139,232 @@ class Engine:
             else:
                 index.append(None)
         self.nx = offset
+        self._index = index
         self.discrete_leaves = [leaf for leaf in built.leaves
                                 if leaf.block.category in ("discrete", "hybrid")]
-        dindex = {leaf.index: k for k, leaf in enumerate(self.discrete_leaves)}
+        self._dindex = {leaf.index: k for k, leaf in enumerate(self.discrete_leaves)}
         # Zeros until first computed: an output group split from its block
         # (mixed feedthrough) may be handed inputs not yet evaluated this pass.
         self.signals: list[Any] = [np.zeros(shape) for shape in
                                    built.slot_shapes[: built.n_outputs]] + list(built.constants)
         self.n_out = built.n_outputs
+        self.plan = self._plan(self.params, "hot")
+        self._checked: Plan | None = None
+        self._last: tuple[list | None, float | None] = (None, None)
+        self.xd: list[np.ndarray] = []
+        self.reset_discrete()
 
-        # one tuple per output group, in evaluation order
-        self._steps = []
-        for leaf, ports in built.groups:
+    # -- the plan -------------------------------------------------------------
+    def _plan(self, params: list, mode: str, view: Any = _numpy_view) -> Plan:
+        """The plan of ``mode`` ("hot", "checked" or "trace") with ``params`` per leaf."""
+        built = self.built
+        outputs = []
+        for g, (leaf, ports) in enumerate(built.groups):
             b = leaf.block
             kind = _KIND[b.category]
             fn = b.output
             if kind in (2, 4) and len(b.state_shape) > 1:
-                fn = _reshaping(fn, b.state_shape, kind == 4, False)
+                fn = _reshaping(fn, b.state_shape, kind == 4, False, view)
             if len(b.outputs) == 1:
                 store: Any = leaf.output_slots[0]
             elif len(ports) == len(b.outputs):
                 store = slice(leaf.output_slots[0], leaf.output_slots[-1] + 1)
             else:
                 store = tuple((k, leaf.output_slots[k]) for k in ports)
-            self._steps.append((kind, fn, _gatherer(leaf.input_slots),
-                                self.params[leaf.index], index[leaf.index],
-                                dindex.get(leaf.index), store))
-        self._dsteps = []
+            post = {"hot": None, "checked": self._checked_output,
+                    "trace": _traced_output}[mode]
+            if post is not None:
+                post = _bind_output(post, self, leaf, ports)
+            outputs.append((kind, fn, _gatherer(leaf.input_slots), params[leaf.index],
+                            self._index[leaf.index], self._dindex.get(leaf.index), store,
+                            post, g))
+        derivatives = []
         for leaf in built.leaves:
             b = leaf.block
-            if b.category in ("continuous", "hybrid"):
-                kind = _KIND[b.category]
-                fn = b.derivative
-                if len(b.state_shape) > 1:
-                    fn = _reshaping(fn, b.state_shape, kind == 4, True)
-                self._dsteps.append((kind, fn, _gatherer(leaf.input_slots),
-                                     self.params[leaf.index], index[leaf.index],
-                                     dindex.get(leaf.index)))
-        self._index = index
-        self.xd: list[np.ndarray] = [leaf.block.initial_discrete.copy()
-                                     for leaf in self.discrete_leaves]
+            if b.category not in ("continuous", "hybrid"):
+                continue
+            kind = _KIND[b.category]
+            fn = b.derivative
+            if len(b.state_shape) > 1:
+                fn = _reshaping(fn, b.state_shape, kind == 4, mode == "hot", view)
+            sl = self._index[leaf.index]
+            post = None
+            target = sl
+            if mode != "hot":
+                target = self.state_slices[leaf.name]
+                post = _bind_derivative(self._checked_derivative if mode == "checked"
+                                        else _traced_derivative, self, leaf)
+            derivatives.append((kind, fn, _gatherer(leaf.input_slots), params[leaf.index],
+                                sl, self._dindex.get(leaf.index), target, post, leaf.index))
+        fail = _traced_failure if mode == "trace" else self._run_failure
+        return Plan(outputs, derivatives, fail)
 
-    # -- hot path -----------------------------------------------------------
-    def outputs(self, t: float, x: np.ndarray) -> None:
-        """Evaluate every output group in order into ``self.signals``."""
-        s = self.signals
-        xd = self.xd
-        xp = self.xp
-        for kind, fn, gather, p, sl, dk, store in self._steps:
-            if kind == 1:
-                out = fn(t, gather(s), p, xp)
-            elif kind == 2:
-                out = fn(t, x[sl], gather(s), p, xp)
-            elif kind == 0:
-                out = fn(t, p, xp)
-            elif kind == 3:
-                out = fn(t, xd[dk], gather(s), p, xp)
-            else:
-                out = fn(t, x[sl], xd[dk], gather(s), p, xp)
+    @property
+    def checked_plan(self) -> Plan:
+        if self._checked is None:
+            self._checked = self._plan(self.params, "checked")
+        return self._checked
+
+    # -- the one evaluator ----------------------------------------------------
+    def walk(self, plan: Plan, t: Any, x: Any, xd: list, s: list, xp: Any,
+             dx: Any = None) -> Any:
+        """Evaluate every output group of ``plan`` in order into the signal list ``s``;
+        with ``dx`` (an array to fill), also every derivative, and return ``dx``."""
+        for kind, fn, gather, p, sl, dk, store, post, g in plan.outputs:
+            u = gather(s)
+            try:
+                if kind == 1:
+                    out = fn(t, u, p, xp)
+                elif kind == 2:
+                    out = fn(t, x[sl], u, p, xp)
+                elif kind == 0:
+                    out = fn(t, p, xp)
+                elif kind == 3:
+                    out = fn(t, xd[dk], u, p, xp)
+                else:
+                    out = fn(t, x[sl], xd[dk], u, p, xp)
+            except Exception as exc:
+                err = plan.fail(self.built.groups[g][0], "output", t, x, u, exc)
+                if err is exc:
+                    raise
+                raise err from exc
+            if post is not None:
+                out = post(t, u, out)
             if store.__class__ is tuple:
                 for k, slot in store:
                     s[slot] = out[k]
             else:
                 s[store] = out
+        if dx is None:
+            return None
+        for kind, fn, gather, p, sl, dk, target, post, li in plan.derivatives:
+            u = gather(s)
+            try:
+                if kind == 2:
+                    d = fn(t, x[sl], u, p, xp)
+                else:
+                    d = fn(t, x[sl], xd[dk], u, p, xp)
+            except Exception as exc:
+                err = plan.fail(self.built.leaves[li], "derivative", t, x, u, exc)
+                if err is exc:
+                    raise
+                raise err from exc
+            if post is not None:
+                d = post(t, x, u, d)
+            dx[target] = d
+        return dx
+
+    # -- hot path -----------------------------------------------------------
+    def outputs(self, t: float, x: np.ndarray) -> None:
+        """Evaluate every output group in order into ``self.signals``."""
+        self.walk(self.plan, t, x, self.xd, self.signals, self.xp)
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """``dx/dt`` of all continuous states (outputs are evaluated first)."""
-        self.outputs(t, x)
-        s = self.signals
-        xd = self.xd
-        xp = self.xp
-        dx = np.empty(self.nx)
-        for kind, fn, gather, p, sl, dk in self._dsteps:
-            if kind == 2:
-                dx[sl] = fn(t, x[sl], gather(s), p, xp)
-            else:
-                dx[sl] = fn(t, x[sl], xd[dk], gather(s), p, xp)
-        return dx
+        return self.walk(self.plan, t, x, self.xd, self.signals, self.xp, np.empty(self.nx))
 
     # -- checked path -------------------------------------------------------
     def checked_outputs(self, t: float, x: np.ndarray, last: list | None = None,
                         last_t: float | None = None) -> None:
         """Like :meth:`outputs`, validating the shape and finiteness of every value."""
-        s = self.signals
-        for (leaf, ports), step in zip(self.built.groups, self._steps):
-            b = leaf.block
-            u = step[2](s)
-            xc = None if step[4] is None else x[step[4]]
-            if xc is not None and len(b.state_shape) > 1:
-                xc = xc.reshape(b.state_shape)
-            xd = None if step[5] is None else self.xd[step[5]]
-            try:
-                raw = call_output(b, t, xc, xd, u, step[3], self.xp)
-                values = output_tuple(b, raw)
-            except BlockError:
-                raise
-            except Exception as exc:
-                raise SimulationError(
-                    f"block '{leaf.name}': output() raised {type(exc).__name__}: {exc} "
-                    f"at t = {t:.9g} s (inputs: {_values(u, b) or 'none'})",
-                    time=t, block=leaf.name) from exc
-            for k in ports:
-                port = list(b.outputs.values())[k]
-                value = values[k]
-                if isinstance(value, (list, tuple)):
-                    raise BlockError("output() returned a Python list/tuple for one port; "
-                                     "return an array (xp.asarray(...))",
-                                     block=leaf.name, port=port.name)
-                if not _is_real(value):
-                    raise BlockError(f"output() returned {_describe(value)} at t = {t:.9g} s; "
-                                     "a port carries real numbers: return a float or a "
-                                     "float array", block=leaf.name, port=port.name)
-                if np.shape(value) != port.shape:
-                    raise BlockError(f"output() returned shape {np.shape(value)}, the port "
-                                     f"declares {port.shape}", block=leaf.name, port=port.name)
-                if not np.all(np.isfinite(value)):
-                    slot = leaf.output_slots[k]
-                    prev = "" if last is None else (
-                        f"; last finite value (t = {last_t:.9g} s): "
-                        f"{np.array2string(np.asarray(last[slot]), precision=8)}")
-                    raise SimulationError(
-                        f"non-finite value in output '{port.name}' of block '{leaf.name}' at "
-                        f"t = {t:.9g} s: {np.array2string(np.asarray(value), precision=8)}"
-                        f"{prev}; the block's inputs were: {_values(u, b) or 'none'}. Check "
-                        "the block's math (division by zero, overflow) or, if the "
-                        "simulation went unstable, the gains and the step size",
-                        time=t, block=leaf.name, port=port.name)
-                s[leaf.output_slots[k]] = value
+        self._last = (last, last_t)
+        self.walk(self.checked_plan, t, x, self.xd, self.signals, self.xp)
 
     def checked_rhs(self, t: float, x: np.ndarray, last: list | None = None,
                     last_t: float | None = None) -> np.ndarray:
         """Like :meth:`rhs`, validating every output and derivative."""
-        self.checked_outputs(t, x, last, last_t)
-        dx = np.empty(self.nx)
-        s = self.signals
-        for leaf in self.built.leaves:
-            b = leaf.block
-            if b.category not in ("continuous", "hybrid"):
-                continue
-            sl = self.state_slices[leaf.name]
-            u = tuple(s[i] for i in leaf.input_slots)
-            xc = x[sl].reshape(b.state_shape)
-            p = self.params[leaf.index]
-            try:
-                if b.category == "continuous":
-                    d = b.derivative(t, xc, u, p, self.xp)
-                else:
-                    d = b.derivative(t, xc, self.xd[self.discrete_index(leaf)], u, p, self.xp)
-            except BlockError:
-                raise
-            except Exception as exc:
+        self._last = (last, last_t)
+        return self.walk(self.checked_plan, t, x, self.xd, self.signals, self.xp,
+                         np.empty(self.nx))
+
+    def _run_failure(self, leaf: Leaf, method: str, t: float, x: Any, u: tuple,
+                     exc: Exception) -> Exception:
+        if isinstance(exc, AdmittanceError):
+            return exc
+        state = ""
+        if method == "derivative" and leaf.name in self.state_slices:
+            xc = np.asarray(x[self.state_slices[leaf.name]])
+            state = f"state {np.array2string(xc, precision=8)}, "
+        return SimulationError(
+            f"block '{leaf.name}': {method}() raised {type(exc).__name__}: {exc} at "
+            f"t = {t:.9g} s ({state}inputs: {_values(u, leaf.block) or 'none'})",
+            time=t, block=leaf.name)
+
+    def _checked_output(self, leaf: Leaf, ports: tuple[int, ...], t: float, u: tuple,
+                        raw: Any) -> Any:
+        b = leaf.block
+        values = output_tuple(b, raw)
+        out_ports = list(b.outputs.values())
+        last, last_t = self._last
+        for k in ports:
+            port = out_ports[k]
+            value = values[k]
+            if isinstance(value, (list, tuple)):
+                raise BlockError("output() returned a Python list/tuple for one port; "
+                                 "return an array (xp.asarray(...))",
+                                 block=leaf.name, port=port.name)
+            if not _is_real(value):
+                raise BlockError(f"output() returned {_describe(value)} at t = {t:.9g} s; "
+                                 "a port carries real numbers: return a float or a "
+                                 "float array", block=leaf.name, port=port.name)
+            if np.shape(value) != port.shape:
+                raise BlockError(f"output() returned shape {np.shape(value)}, the port "
+                                 f"declares {port.shape}", block=leaf.name, port=port.name)
+            if not np.all(np.isfinite(value)):
+                slot = leaf.output_slots[k]
+                prev = "" if last is None else (
+                    f"; last finite value (t = {last_t:.9g} s): "
+                    f"{np.array2string(np.asarray(last[slot]), precision=8)}")
                 raise SimulationError(
-                    f"block '{leaf.name}': derivative() raised {type(exc).__name__}: {exc} "
-                    f"at t = {t:.9g} s (state {np.array2string(xc, precision=8)}, inputs: "
-                    f"{_values(u, b) or 'none'})", time=t, block=leaf.name) from exc
-            if not _is_real(d):
-                raise BlockError(f"derivative() returned {_describe(d)} at t = {t:.9g} s; "
-                                 "return a float array of the state's shape",
-                                 block=leaf.name, port="state")
-            if np.shape(d) != b.state_shape:
-                raise BlockError(f"derivative() returned shape {np.shape(d)}, the state is "
-                                 f"{b.state_shape}", block=leaf.name, port="state")
-            if not np.all(np.isfinite(d)):
-                raise SimulationError(
-                    f"non-finite derivative of the state of block '{leaf.name}' at "
-                    f"t = {t:.9g} s: {np.array2string(np.asarray(d), precision=8)}; state "
-                    f"{np.array2string(xc, precision=8)}, inputs: {_values(u, b) or 'none'}",
-                    time=t, block=leaf.name, port="state")
-            dx[sl] = np.reshape(d, -1)
-        return dx
+                    f"non-finite value in output '{port.name}' of block '{leaf.name}' at "
+                    f"t = {t:.9g} s: {np.array2string(np.asarray(value), precision=8)}"
+                    f"{prev}; the block's inputs were: {_values(u, b) or 'none'}. Check "
+                    "the block's math (division by zero, overflow) or, if the "
+                    "simulation went unstable, the gains and the step size",
+                    time=t, block=leaf.name, port=port.name)
+        return values[0] if len(b.outputs) == 1 else values
+
+    def _checked_derivative(self, leaf: Leaf, t: float, x: np.ndarray, u: tuple,
+                            d: Any) -> np.ndarray:
+        b = leaf.block
+        if not _is_real(d):
+            raise BlockError(f"derivative() returned {_describe(d)} at t = {t:.9g} s; "
+                             "return a float array of the state's shape",
+                             block=leaf.name, port="state")
+        if np.shape(d) != b.state_shape:
+            raise BlockError(f"derivative() returned shape {np.shape(d)}, the state is "
+                             f"{b.state_shape}", block=leaf.name, port="state")
+        if not np.all(np.isfinite(d)):
+            xc = x[self.state_slices[leaf.name]].reshape(b.state_shape)
+            raise SimulationError(
+                f"non-finite derivative of the state of block '{leaf.name}' at "
+                f"t = {t:.9g} s: {np.array2string(np.asarray(d), precision=8)}; state "
+                f"{np.array2string(xc, precision=8)}, inputs: {_values(u, b) or 'none'}",
+                time=t, block=leaf.name, port="state")
+        return np.reshape(d, -1)
+
+    # -- tracing --------------------------------------------------------------
+    def trace(self, t: Any, x: Any, xd: list, params: list, xp: Any, signals: list,
+              dx: Any, view: Any) -> Any:
+        """Run the plan on CasADi symbols; fills ``signals`` (each in its port's shape)
+        and the derivative column ``dx``, and returns ``dx``.
+
+        ``xd`` holds each discrete state as a symbol in its declared shape,
+        ``params`` the parameters per leaf (symbols where traced so),
+        ``signals`` starts as zeros and the constants, and ``view(column,
+        shape)`` shows a flat column in a state's shape.  A block method that
+        raises gives :class:`~admittance.diagrams.compiled.UntraceableBlockError`.
+        """
+        return self.walk(self._plan(params, "trace", view), t, x, xd, signals, xp, dx)
 
     # -- discrete updates -----------------------------------------------------
     def discrete_index(self, leaf: Leaf) -> int:
-        return next(k for k, d in enumerate(self.discrete_leaves) if d is leaf)
+        return self._dindex[leaf.index]
+
+    def reset_discrete(self, overrides: Mapping[str, Any] | None = None) -> None:
+        """Every discrete state back to its block's initial value, then ``overrides``."""
+        self.xd = [leaf.block.initial_discrete.copy() for leaf in self.discrete_leaves]
+        self.set_discrete(overrides)
 
     def update(self, t: float, x: np.ndarray, due: list[int]) -> np.ndarray:
         """Run ``update`` of the discrete leaves ``due`` (indices into
@@ -366,6 +451,47 @@ class Engine:
             if sl.start <= i < sl.stop:
                 return f"{name}[{i - sl.start}]"
         return f"state[{i}]"
+
+
+def _bind_output(post: Any, engine: Engine, leaf: Leaf, ports: tuple[int, ...]) -> Any:
+    if post is _traced_output:
+        return lambda t, u, raw: _traced_output(leaf, ports, raw)
+    return lambda t, u, raw: post(leaf, ports, t, u, raw)
+
+
+def _bind_derivative(post: Any, engine: Engine, leaf: Leaf) -> Any:
+    if post is _traced_derivative:
+        return lambda t, x, u, d: _traced_derivative(leaf, d)
+    return lambda t, x, u, d: post(leaf, t, x, u, d)
+
+
+def _traced_output(leaf: Leaf, ports: tuple[int, ...], raw: Any) -> Any:
+    from .compiled import flat_column, port_view  # CasADi-only helpers
+
+    b = leaf.block
+    values = output_tuple(b, raw)
+    outs = list(b.outputs.values())
+    kept = list(values)
+    for k in ports:
+        shape = outs[k].shape
+        kept[k] = port_view(flat_column(values[k], shape, f"output '{outs[k].name}'",
+                                        leaf.name), shape)
+    return kept[0] if len(b.outputs) == 1 else tuple(kept)
+
+
+def _traced_derivative(leaf: Leaf, d: Any) -> Any:
+    from .compiled import flat_column
+
+    return flat_column(d, leaf.block.state_shape, "derivative", leaf.name)
+
+
+def _traced_failure(leaf: Leaf, method: str, t: Any, x: Any, u: tuple,
+                    exc: Exception) -> Exception:
+    from .compiled import UntraceableBlockError
+
+    if isinstance(exc, UntraceableBlockError):
+        return exc
+    return UntraceableBlockError(leaf.name, f"{method}() raised {type(exc).__name__}: {exc}")
 
 
 def _split_overrides(built: BuiltDiagram, params: Mapping[str, Any]) -> dict[str, dict]:

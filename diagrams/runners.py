@@ -24,10 +24,32 @@ from typing import Any
 import numpy as np
 import scipy.integrate
 
-from admittance.blocks.errors import AdmittanceError, SimulationError
+from admittance.blocks.errors import SimulationError
 
 from .engine import Engine
 from .result import SimulationResult
+
+
+def rk4_step(f: Any, t: Any, x: Any, h: Any, k1: Any = None) -> Any:
+    """One classical Runge-Kutta step of ``x' = f(t, x)`` from ``(t, x)``.
+
+    The one RK4 of the toolbox: the numeric runner calls it with the engine's
+    right-hand side, the diagnosis with the checked one, and the compiled
+    backend with CasADi symbols (it is written with ``+ - *`` only).  ``k1``,
+    when given, is ``f(t, x)`` already evaluated (the runner logs the outputs
+    it leaves behind before the other stages overwrite them).
+
+    Examples
+    --------
+    >>> round(float(rk4_step(lambda t, x: -x, 0.0, 1.0, 0.1)), 10)  # exp(-0.1) to h^5
+    0.9048375
+    """
+    if k1 is None:
+        k1 = f(t, x)
+    k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)
+    k3 = f(t + 0.5 * h, x + (0.5 * h) * k2)
+    k4 = f(t + h, x + h * k3)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 def _event_times(engine: Engine, t0: float, t1: float) -> list[tuple[float, list[int]]]:
@@ -201,21 +223,6 @@ class _Watch:
                               time=t, block=block, port=port)
 
 
-def _diagnose_exception(engine: Engine, log: _Log, watch: _Watch | None, t: float,
-                        x: np.ndarray, h: float, exc: Exception) -> None:
-    """A block method raised during the RK4 step from ``t``: name the block and the time."""
-    if watch is not None:
-        watch.check()  # a NaN before the exception is the likelier cause: report it first
-    last, last_t = _last(log)
-    k1 = engine.checked_rhs(t, x, last, last_t)  # the checked methods name block and method
-    k2 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k1, last, last_t)
-    k3 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k2, last, last_t)
-    engine.checked_rhs(t + h, x + h * k3, last, last_t)
-    raise SimulationError(f"{type(exc).__name__}: {exc}, raised in the step from t = {t:.9g} "
-                          "s; a checked re-run of the step did not raise it again (does a "
-                          "block keep hidden state?)", time=t) from exc
-
-
 def _march_checked(engine: Engine, t: float, x: np.ndarray, t_end: float,
                    steps: int = 200) -> None:
     """Integrate ``[t, t_end]`` in small checked RK4 steps to find a non-finite value.
@@ -225,13 +232,9 @@ def _march_checked(engine: Engine, t: float, x: np.ndarray, t_end: float,
     Returns quietly if every value stayed finite.
     """
     h = (t_end - t) / steps
+    checked = engine.checked_rhs
     for i in range(steps):
-        ti = t + i * h
-        k1 = engine.checked_rhs(ti, x)
-        k2 = engine.checked_rhs(ti + 0.5 * h, x + 0.5 * h * k1)
-        k3 = engine.checked_rhs(ti + 0.5 * h, x + 0.5 * h * k2)
-        k4 = engine.checked_rhs(ti + h, x + h * k3)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x = rk4_step(checked, t + i * h, x, h)
         if not np.isfinite(x).all():
             return
 
@@ -257,47 +260,40 @@ class _Schedule:
 
 
 def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
-             events: list, *, dt: float, log_every: int, **_: Any) -> int:
+             events: list, dt: float, log_every: int) -> int:
+    """Fixed-step RK4 on the numeric engine; steps land on every update time."""
     rhs = engine.rhs
     sched = _Schedule(events, t0, t1)
     watch = _Watch(engine, log)
     step = 0
-    nfev = 0
-    t = t0
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
         n = max(1, math.ceil((tb - ta) / dt - 1e-9))
         h = (tb - ta) / n
-        try:  # free until something raises: the step loop pays nothing for it
+        try:
             for i in range(n):
                 t = ta + i * h
                 k1 = rhs(t, x)
                 watch.push(t, x)
                 if i == 0 or step % log_every == 0:
                     log.add(t, x)
-                k2 = rhs(t + 0.5 * h, x + (0.5 * h) * k1)
-                k3 = rhs(t + 0.5 * h, x + (0.5 * h) * k2)
-                k4 = rhs(t + h, x + h * k3)
-                x_new = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-                nfev += 4
+                x_new = rk4_step(rhs, t, x, h, k1)
                 step += 1
                 if not np.isfinite(x_new).all():
                     _diagnose_rk4(engine, log, watch, t, x, h, x_new)
                 x = x_new
-        except AdmittanceError:
+        except SimulationError:
+            watch.check()  # a non-finite output before it is the likelier cause
             raise
-        except Exception as exc:  # a block method raised: say which, where and when
-            _diagnose_exception(engine, log, watch, t, x, h, exc)
         watch.check()  # before the discrete states change
     x = sched.update(engine, log, t1, x)
     engine.checked_outputs(t1, x, *_last(log))
     log.add(t1, x)
-    return nfev + 1
+    return 4 * step + 1
 
 
 def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
-                      events: list, *, dt: float, log_every: int, compiled: Any,
-                      **_: Any) -> int:
+                      events: list, dt: float, log_every: int, compiled: Any) -> int:
     """RK4 in compiled segments between update times; updates run in Python."""
     sched = _Schedule(events, t0, t1)
     step = 0
@@ -309,7 +305,7 @@ def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: f
         times, states, ys, x_new = compiled.run_segment(x, ta, h, n)
         if not (np.isfinite(x_new).all() and np.isfinite(ys).all()):
             # rerun the segment numerically: its checks name the block and port
-            _run_rk4(engine, log, x, ta, tb, [], dt=dt, log_every=log_every)
+            _run_rk4(engine, log, x, ta, tb, [], dt, log_every)
             raise SimulationError(f"the compiled backend produced a non-finite value between "
                                   f"t = {ta:.9g} and {tb:.9g} s that the numeric backend "
                                   "does not reproduce", time=ta)
@@ -326,8 +322,8 @@ def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: f
 
 
 def _run_cvodes(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
-                events: list, *, rtol: float, atol: float, log_dt: float | None,
-                compiled: Any, **_: Any) -> int:
+                events: list, rtol: float, atol: float, log_dt: float | None,
+                compiled: Any) -> int:
     """CVODES (BDF with the exact Jacobian) between update times; updates in Python."""
     sched = _Schedule(events, t0, t1)
     step = log_dt if log_dt is not None else (t1 - t0) / 1000
@@ -388,10 +384,7 @@ def _diagnose_rk4(engine: Engine, log: _Log, watch: _Watch | None, t: float,
     if log.t and log.t[-1] == t and not all(np.all(np.isfinite(v)) for v in log.rows[-1]):
         log.drop_from(t)
     last, last_t = _last(log)
-    k1 = engine.checked_rhs(t, x, last, last_t)
-    k2 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k1, last, last_t)
-    k3 = engine.checked_rhs(t + 0.5 * h, x + 0.5 * h * k2, last, last_t)
-    engine.checked_rhs(t + h, x + h * k3, last, last_t)
+    rk4_step(lambda ti, xi: engine.checked_rhs(ti, xi, last, last_t), t, x, h)
     _raise_state(engine, t + h, x, x_new, t)
 
 
@@ -412,8 +405,8 @@ ADAPTIVE_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
 
 def _run_adaptive(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
-                  events: list, *, method: str, rtol: float, atol: float, max_step: float,
-                  log_dt: float | None, **_: Any) -> int:
+                  events: list, method: str, rtol: float, atol: float, max_step: float,
+                  log_dt: float | None) -> int:
     """scipy's integrators between update times, stepped here (as ``solve_ivp`` does) so
     that every accepted step is logged as it is taken and a failure keeps them."""
     solver_class = getattr(scipy.integrate, method)
@@ -453,17 +446,12 @@ def _run_adaptive(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float
                     engine.outputs(float(ti), yi)
                     log.add(float(ti), yi)
                     watch.push(float(ti), yi)
-        except AdmittanceError:
+        except SimulationError:
+            watch.check()  # a non-finite output before it is the likelier cause
             raise
-        except Exception as exc:  # a block method raised inside the solver
-            watch.check()
-            if solver is not None:
-                t_ok, x_ok = solver.t, solver.y
-                _march_checked(engine, t_ok, x_ok, t_ok + _trial_span(solver, tb))
-            t_last = log.t[-1]
-            raise SimulationError(f"{type(exc).__name__}: {exc}, raised inside solve_ivp "
-                                  f"({method}) after t = {t_last:.9g} s; a checked re-run "
-                                  "did not raise it again", time=t_last) from exc
+        except Exception as exc:  # the solver itself choked (BDF's LU on a NaN Jacobian)
+            _adaptive_failed(engine, log, watch, method, ta, tb, solver,
+                             f"{type(exc).__name__}: {exc}")
         nfev += solver.nfev
         x = solver.y
         watch.check()  # before the discrete states change
@@ -484,10 +472,13 @@ def _adaptive_failed(engine: Engine, log: _Log, watch: _Watch, method: str, ta: 
                      tb: float, solver: Any, message: str | None) -> None:
     """The solver gave up or went non-finite after its last accepted step: find out why."""
     watch.check()
-    t_ok, x_ok = solver.t, solver.y
-    if not np.isfinite(x_ok).all():  # the step was accepted with a non-finite state
-        t_ok, x_ok = log.t[-1], log.x[-1]
-    span = min(tb - t_ok, _trial_span(solver, tb))
+    if solver is None:  # failed while starting, at ta
+        t_ok, x_ok, span = log.t[-1], log.x[-1], 1e-9 * max(1.0, abs(ta))
+    else:
+        t_ok, x_ok = solver.t, solver.y
+        if not np.isfinite(x_ok).all():  # the step was accepted with a non-finite state
+            t_ok, x_ok = log.t[-1], log.x[-1]
+        span = min(tb - t_ok, _trial_span(solver, tb))
     _march_checked(engine, t_ok, x_ok, t_ok + span)
     raise SimulationError(
         f"solve_ivp ({method}) failed between t = {ta:.9g} and {tb:.9g} s after "

@@ -76,6 +76,7 @@ import math
 import numbers
 import os
 import time as _time
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -83,18 +84,12 @@ from admittance.blocks import __version__
 from admittance.blocks.errors import BlockError, SimulationError, SimulationInterrupted
 
 from .build import BuiltDiagram
+from .compiled import BackendWarning
 from .diagram import Diagram
 from .engine import Engine
 from .result import SimulationResult
-from .runners import (
-    ADAPTIVE_METHODS,
-    _event_times,
-    _Log,
-    _run_adaptive,
-    _run_cvodes,
-    _run_rk4,
-    _run_rk4_compiled,
-)
+from .runners import _event_times, _Log
+from .solvers import CVODES, RK4, Backend, Compiled, Solver, positive_option, resolve
 
 __all__ = ["simulate"]
 
@@ -104,20 +99,20 @@ def simulate(
     t_final: float,
     *,
     t_start: float = 0.0,
-    solver: str = "rk4",
-    dt: float = 1e-3,
+    solver: str | Solver = "rk4",
+    dt: float | None = None,
     log_every: int = 1,
-    method: str = "RK45",
-    rtol: float = 1e-6,
-    atol: float = 1e-8,
-    max_step: float = math.inf,
+    method: str | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_step: float | None = None,
     log_dt: float | None = None,
     params: Mapping[str, Any] | None = None,
     initial_state: Mapping[str, Any] | None = None,
     initial_discrete: Mapping[str, Any] | None = None,
-    backend: str = "numeric",
-    jit: bool = False,
-    graph: str = "SX",
+    backend: str | Backend = "numeric",
+    jit: bool | None = None,
+    graph: str | None = None,
 ) -> SimulationResult:
     """Simulate a diagram from ``t_start`` to ``t_final``.
 
@@ -131,11 +126,19 @@ def simulate(
     t_final, t_start
         Time span (s).
     solver
-        ``"rk4"`` (fixed step ``dt``, the default for control loops) or
-        ``"adaptive"`` (scipy ``solve_ivp`` with ``method``, ``rtol``,
-        ``atol``, ``max_step``).
-    dt, log_every
-        RK4 step, and log every ``log_every``-th step.
+        A solver object (:class:`~admittance.diagrams.solvers.RK4`,
+        :class:`~admittance.diagrams.solvers.Adaptive`,
+        :class:`~admittance.diagrams.solvers.CVODES`) or its name:
+        ``"rk4"`` (fixed step ``dt``, default 1 ms: the default for control
+        loops), ``"adaptive"`` (scipy's ``solve_ivp`` integrators with
+        ``method`` (default ``"RK45"``), ``rtol`` (1e-6), ``atol`` (1e-8),
+        ``max_step`` (none)) or ``"cvodes"`` (``rtol``, ``atol``; compiled
+        backend).  With an object, give these options in it, not here.
+    dt, method, rtol, atol, max_step
+        The options of a solver given by name (those that do not apply to it
+        are ignored).
+    log_every
+        RK4: log every ``log_every``-th step (a whole number).
     log_dt
         Adaptive solver: log on this grid (default: at the solver's steps).
     params
@@ -143,7 +146,9 @@ def simulate(
     initial_state, initial_discrete
         ``{block name: value}`` overrides of the blocks' initial states.
     backend
-        ``"numeric"`` (blocks called with numpy) or ``"compiled"``: the whole
+        A backend object (:class:`~admittance.diagrams.solvers.Numeric`,
+        :class:`~admittance.diagrams.solvers.Compiled` ``(jit, graph)``) or its
+        name: ``"numeric"`` (blocks called with numpy) or ``"compiled"``: the whole
         continuous part traced into one CasADi function and integrated in
         compiled segments between discrete updates (RK4 only; see
         :mod:`admittance.diagrams.compiled`).  A diagram with a block that
@@ -152,7 +157,7 @@ def simulate(
         With the compiled backend, compile the RK4 step and its loops to C
         with the system compiler; the library is cached on disk (see
         :mod:`admittance.diagrams.codegen`), so only the first run on a
-        machine pays the compile time.  ``meta["compile_time"]`` is the time
+        machine pays the compile time (default False).  ``meta["compile_time"]`` is the time
         spent tracing and compiling (or loading) in this call,
         ``meta["library_cached"]`` says whether the library came from the
         cache.  Without a C compiler it warns and runs in CasADi's virtual
@@ -193,79 +198,63 @@ def simulate(
     t_final = _real("t_final", t_final)
     if not t_final > t_start:
         raise ValueError(f"need t_final > t_start, got t_start={t_start}, t_final={t_final}")
-    if solver not in ("rk4", "adaptive", "cvodes"):
-        raise ValueError(f"solver must be 'rk4', 'adaptive' or 'cvodes', got {solver!r}")
-    if solver == "cvodes" and backend != "compiled":
-        raise ValueError("solver='cvodes' integrates the traced diagram: use backend='compiled'")
-    if solver == "rk4":
-        dt = _positive("dt", dt)
     if isinstance(log_every, bool) or not isinstance(log_every, numbers.Integral) \
             or log_every < 1:
         raise ValueError(f"log_every must be a positive whole number (log every "
                          f"log_every-th step), got {log_every!r}")
+    log_every = int(log_every)
     if log_dt is not None:
-        log_dt = _positive("log_dt", log_dt)
-    if solver != "rk4":
-        rtol, atol = _positive("rtol", rtol), _positive("atol", atol)
-        max_step = _positive("max_step", max_step, allow_inf=True)
-    if solver == "adaptive" and method not in ADAPTIVE_METHODS:
-        raise ValueError(f"method must be one of {', '.join(ADAPTIVE_METHODS)} (the "
-                         f"integrators of scipy's solve_ivp), got {method!r}")
-    if backend not in ("numeric", "compiled"):
-        raise ValueError(f"backend must be 'numeric' or 'compiled', got {backend!r}")
-    if graph not in ("SX", "MX"):
-        raise ValueError(f"graph must be 'SX' or 'MX', got {graph!r}")
-    if backend == "compiled" and solver == "adaptive":
-        raise ValueError("the compiled backend integrates with solver='rk4' or 'cvodes'")
-    _check_log_fits(built, t_final - t_start, solver, dt, int(log_every), log_dt)
+        log_dt = positive_option("simulate", "log_dt", log_dt)
+    solver, backend = resolve(solver, backend, dt=dt, method=method, rtol=rtol, atol=atol,
+                              max_step=max_step, jit=jit, graph=graph)
+    _check_log_fits(built, t_final - t_start, solver, log_every, log_dt)
 
     compiled = None
-    if backend == "compiled":
+    if isinstance(backend, Compiled):
         from .backend import compile_or_warn
 
         compile_start = _time.perf_counter()
-        compiled = compile_or_warn(built, params, jit, graph, t_start=t_start,
+        compiled = compile_or_warn(built, params, backend.jit, backend.graph, t_start=t_start,
                                    initial_state=initial_state,
                                    initial_discrete=initial_discrete)
         compile_time = _time.perf_counter() - compile_start
+    fallback = None
     if compiled is not None:
         engine = compiled.engine  # its discrete states already set and checked
     else:
         engine = Engine(built, params)
         engine.set_discrete(initial_discrete)
+        if isinstance(solver, CVODES):  # not traced: scipy's BDF is the numeric stiff solver
+            fallback = solver
+            solver = solver.fallback()
+            warnings.warn(f"CVODES needs the traced diagram; diagram '{built.name}' runs "
+                          f"with scipy's BDF at the same tolerances instead", BackendWarning,
+                          stacklevel=2)
     x = engine.initial_state(initial_state)
-    if solver == "cvodes" and engine.nx == 0:
+    if isinstance(solver, CVODES) and engine.nx == 0:
         raise ValueError(f"diagram '{built.name}' has no continuous state: there is nothing "
                          "for CVODES to integrate; use solver='rk4'")
     events = _event_times(engine, t_start, t_final)
     log = _Log(engine)
     meta: dict[str, Any] = {
-        "diagram": built.name, "solver": solver, "t_start": t_start, "t_final": t_final,
+        "diagram": built.name, "t_start": t_start, "t_final": t_final,
         "version": __version__, "blocks": [leaf.name for leaf in built.leaves],
-        "n_states": engine.nx,
+        "n_states": engine.nx, **solver.meta(),
     }
+    meta.update(log_every=log_every) if isinstance(solver, RK4) else meta.update(log_dt=log_dt)
+    if fallback is not None:
+        meta["requested_solver"] = fallback.name
     meta["backend"] = "compiled" if compiled is not None else "numeric"
-    if backend == "compiled":
+    if isinstance(backend, Compiled):
         # what ran: a failed compile falls back to CasADi's virtual machine
-        meta.update(jit=getattr(compiled, "compile_info", None) is not None, graph=graph,
-                    compile_time=compile_time)
+        meta.update(jit=getattr(compiled, "compile_info", None) is not None,
+                    graph=backend.graph, compile_time=compile_time)
         info = getattr(compiled, "compile_info", None)
         if info is not None:  # the C library: its path and whether the disk cache had it
             meta.update(library=str(info.library), library_cached=info.cached,
                         library_seconds=info.seconds)
-    if solver == "rk4":
-        meta.update(dt=dt, log_every=int(log_every))
-    elif solver == "cvodes":
-        meta.update(rtol=rtol, atol=atol, log_dt=log_dt)
-    else:
-        meta.update(method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt)
 
     start = _time.perf_counter()
-    run = _run_rk4 if solver == "rk4" else _run_adaptive
-    if compiled is not None:
-        run = _run_rk4_compiled if solver == "rk4" else _run_cvodes
-    elif solver == "cvodes":  # could not trace: scipy's BDF is the numeric stiff solver
-        run, method = _run_adaptive, "BDF"
 
     def partial(status: str, error: BaseException) -> SimulationResult:
         log.trim()
@@ -276,9 +265,8 @@ def simulate(
     # (a block that breaks its own declaration raises BlockError here, before any run).
     engine.checked_rhs(t_start, x)
     try:
-        nfev = run(engine, log, x, t_start, t_final, events, dt=dt, log_every=int(log_every),
-                   method=method, rtol=rtol, atol=atol, max_step=max_step, log_dt=log_dt,
-                   compiled=compiled)
+        nfev = solver.run(engine, log, x, t_start, t_final, events, log_every=log_every,
+                          log_dt=log_dt, compiled=compiled)
     except SimulationError as err:
         err.result = partial("failed", err)
         raise
@@ -309,14 +297,6 @@ def _real(name: str, value: Any) -> float:
     return float(value)
 
 
-def _positive(name: str, value: Any, *, allow_inf: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not value > 0 \
-            or not (allow_inf or math.isfinite(value)):
-        rule = "positive" if allow_inf else "positive and finite"
-        raise ValueError(f"{name} must be {rule}, got {value!r}")
-    return float(value)
-
-
 def available_memory() -> int | None:
     """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or None."""
     try:
@@ -344,11 +324,11 @@ def log_bytes_per_row(built: BuiltDiagram) -> int:
     return sum(16 * n + 104 for n in sizes) + 16 * nx + 112 + 8 * nd + 64
 
 
-def _check_log_fits(built: BuiltDiagram, span: float, solver: str, dt: float,
-                    log_every: int, log_dt: float | None) -> None:
+def _check_log_fits(built: BuiltDiagram, span: float, solver: Solver, log_every: int,
+                    log_dt: float | None) -> None:
     """Refuse, before it runs, a simulation whose log cannot fit in memory."""
-    if solver == "rk4":
-        rows = span / dt / log_every
+    if isinstance(solver, RK4):
+        rows = span / solver.dt / log_every
     elif log_dt is not None:
         rows = span / log_dt
     else:
@@ -357,7 +337,7 @@ def _check_log_fits(built: BuiltDiagram, span: float, solver: str, dt: float,
     have = available_memory()
     if have is not None and need > 0.8 * have:
         fix = (f"log fewer rows (log_every={math.ceil(log_every * need / (0.2 * have))})"
-               if solver == "rk4" else "use a coarser log_dt")
+               if isinstance(solver, RK4) else "use a coarser log_dt")
         raise ValueError(f"the log of this run would need about {need / 2**30:.3g} GiB "
                          f"({rows:.3g} rows of diagram '{built.name}'), more than the "
                          f"{have / 2**30:.3g} GiB of memory available: {fix}, or shorten "

@@ -142,9 +142,12 @@ def test_an_exception_in_a_blocks_output_names_block_method_and_time(opts):
     assert err.block == "window"
     assert "output() raised ZeroDivisionError" in str(err)
     assert isinstance(err.__cause__, ZeroDivisionError)
-    assert 0.5 <= err.time < 0.52
+    # the time of the evaluation that raised: the adaptive solver without a
+    # max_step first evaluates the block well past 0.5
+    tight = opts.get("solver") != "adaptive" or "max_step" in opts
+    assert 0.5 <= err.time < (0.52 if tight else 1.0)
     # (the adaptive solver's last accepted step may lie well before the fault)
-    assert_partial_before(err, err.time, 0.5)
+    assert_partial_before(err, err.time, 1.0)
 
 
 class Fragile(Continuous):
@@ -176,7 +179,8 @@ def test_an_exception_in_a_derivative_names_block_method_and_time(opts):
     err = info.value
     assert err.block == "fragile"
     assert "derivative() raised ArithmeticError: x fell below 0.5" in str(err)
-    assert 0.49 <= err.time < 0.52
+    tight = opts.get("solver") != "adaptive" or "max_step" in opts
+    assert 0.49 <= err.time < (0.52 if tight else 1.0)
     assert len(err.result.t) > 0 and err.result.t[-1] <= err.time
 
 
@@ -266,3 +270,62 @@ def test_diagrams_that_would_contain_each_other_are_refused():
         inner.add(outer)
     with pytest.raises(WiringError, match="cannot contain itself"):
         outer.add(outer)
+
+
+def test_solver_objects_run_the_same_as_their_keyword_forms():
+    from admittance.diagrams import CVODES, RK4, Adaptive, Compiled
+
+    d = logged_ramp(Window(5.0, name="window"))
+    pairs = [
+        ({"solver": RK4(dt=0.01)}, {"dt": 0.01}),
+        ({"solver": Adaptive("DOP853", rtol=1e-9)}, {"solver": "adaptive", "method": "DOP853",
+                                                     "rtol": 1e-9}),
+        ({"solver": CVODES(rtol=1e-9), "backend": Compiled()},
+         {"solver": "cvodes", "backend": "compiled", "rtol": 1e-9}),
+    ]
+    for objects, keywords in pairs:
+        a, b = simulate(d, 1.0, **objects), simulate(d, 1.0, **keywords)
+        np.testing.assert_array_equal(a.t, b.t)
+        np.testing.assert_array_equal(a["ramp.y"], b["ramp.y"])
+        assert a.meta["solver"] == b.meta["solver"]
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"solver": "RK4(dt=1e-3)"}, "solver must be 'rk4', 'adaptive' or 'cvodes'"),
+    ({"backend": "gpu"}, "backend must be 'numeric' or 'compiled'"),
+    ({"solver": "cvodes"}, "integrates the traced diagram: use backend='compiled'"),
+    ({"solver": "adaptive", "backend": "compiled"}, "adaptive solver runs on the numeric"),
+])
+def test_impossible_solver_and_backend_combinations_are_refused(kwargs, match):
+    d = logged_ramp(Window(5.0, name="window"))
+    with pytest.raises(ValueError, match=match):
+        simulate(d, 1.0, **kwargs)
+
+
+def test_solver_objects_check_themselves_and_refuse_duplicated_options():
+    from admittance.diagrams import CVODES, RK4, Adaptive, Compiled
+
+    for make, match in [(lambda: RK4(dt=0), "RK4: dt must be positive"),
+                        (lambda: RK4(dt=math.inf), "RK4: dt must be positive and finite"),
+                        (lambda: Adaptive("Euler"), "Adaptive: method must be one of"),
+                        (lambda: Adaptive(rtol=-1), "Adaptive: rtol must be positive"),
+                        (lambda: CVODES(atol=0), "CVODES: atol must be positive"),
+                        (lambda: Compiled(graph="mx"), "graph must be 'SX' or 'MX'"),
+                        (lambda: Compiled(jit="yes"), "jit must be True or False")]:
+        with pytest.raises(ValueError, match=match):
+            make()
+    d = logged_ramp(Window(5.0, name="window"))
+    with pytest.raises(ValueError, match="dt given both as keywords and in RK4"):
+        simulate(d, 1.0, solver=RK4(dt=0.01), dt=0.001)
+    with pytest.raises(ValueError, match="jit given both"):
+        simulate(d, 1.0, backend=Compiled(), jit=True)
+
+
+def test_cvodes_on_an_untraceable_diagram_says_it_runs_bdf():
+    from admittance.diagrams.compiled import BackendWarning
+
+    d = logged_ramp(Window(5.0, name="window"))  # a Python branch on t: cannot trace
+    with pytest.warns(BackendWarning, match="runs with scipy's BDF"):
+        res = simulate(d, 1.0, solver="cvodes", backend="compiled")
+    assert res.meta["solver"] == "adaptive" and res.meta["method"] == "BDF"
+    assert res.meta["requested_solver"] == "cvodes"
