@@ -66,8 +66,8 @@ def compile_or_warn(built: BuiltDiagram, params: Any, jit: bool, graph: str = "S
         cacheable = symbolic or not params
         try:
             if cacheable:
-                shared = traced(built, jit, graph, keys or ())
-                compiled = shared.bound(params) if params else shared
+                # a copy per run: its own engine and buffers, the functions shared
+                compiled = traced(built, jit, graph, keys or ()).bound(params)
             else:
                 compiled = _compile(built, params, jit, graph, ())  # values as constants
             compiled.engine.reset_discrete(initial_discrete)

@@ -23,6 +23,7 @@ backend="compiled")`` then warns and runs the numeric backend instead.
 
 from __future__ import annotations
 
+import threading
 import warnings
 from typing import Any
 
@@ -112,10 +113,12 @@ class CompiledDiagram:
     Notes
     -----
     The segment functions evaluate on buffers owned by this object, so one
-    compiled diagram must not run two simulations at once from different
-    threads (use processes, as :func:`~admittance.analysis.sweep.run_sweep`
-    does).  ``simulate(params=...)`` traces numeric-array overrides as
-    symbols (:func:`compile_or_warn`), so other values of the same keys reuse
+    object runs one simulation at a time; :meth:`bound` makes a copy for a
+    run that shares every traced and compiled function and has its own
+    engine and buffers, which is what ``simulate`` runs, so two threads may
+    simulate the same built diagram at once.  ``simulate(params=...)``
+    traces numeric-array overrides as symbols (:func:`compile_or_warn`), so
+    other values of the same keys reuse
     the traced functions and the C library; overrides of other kinds
     (layers, callables) are constants of the code, and each distinct one
     compiles its own library with ``jit``.
@@ -182,10 +185,12 @@ class CompiledDiagram:
         self.outputs = ca.Function("outputs", args, [y], self._opts)
         self.offsets = np.cumsum([0] + [int(np.prod(s)) if s else 1
                                         for s in built.slot_shapes[: built.n_outputs]])
-        self._segments: dict[int, BufferedFunction] = {}
+        # shared by every copy (bound()): CasADi functions, built once under the lock
+        self._lock = threading.Lock()
+        self._loops: dict[int, ca.Function] = {}
         self._integrators: dict[tuple, ca.Function] = {}
-        self._output_maps: dict[int, BufferedFunction] = {}
-        self._integrator_calls: dict[tuple, BufferedFunction] = {}
+        self._output_map_functions: dict[int, ca.Function] = {}
+        self._new_run_state()
         self.compile_info: CompileInfo | None = None
         self._chunk_functions: dict[int, ca.Function] = {}
         if jit:
@@ -194,14 +199,26 @@ class CompiledDiagram:
             self.step = self._rk4_step()
         self.p_value = self._parameter_values(eng)
 
-    def bound(self, params: Any) -> CompiledDiagram:
-        """A copy for other values of the symbolic parameters (``params``, validated
-        by the blocks); it shares the traced and compiled functions.  Like the
-        original, it must not run while another copy runs in another thread."""
+    def _new_run_state(self) -> None:
+        """The buffers one run evaluates on (not shared between copies)."""
+        self._segments: dict[int, BufferedFunction] = {}
+        self._output_maps: dict[int, BufferedFunction] = {}
+        self._integrator_calls: dict[tuple, BufferedFunction] = {}
+
+    def bound(self, params: Any = None) -> CompiledDiagram:
+        """A copy for one run, with other values of the symbolic parameters
+        (``params``, validated by the blocks) if given.
+
+        It shares the traced and compiled functions and has its own engine
+        (discrete states, signals) and evaluation buffers, so copies may run
+        at the same time in different threads; one copy runs one simulation
+        at a time.
+        """
         copy = object.__new__(type(self))
         copy.__dict__.update(self.__dict__)
         copy.engine = Engine(self.built, params)
         copy.p_value = self._parameter_values(copy.engine)
+        copy._new_run_state()
         return copy
 
     def _parameter_values(self, engine: Engine) -> np.ndarray:
@@ -312,7 +329,12 @@ class CompiledDiagram:
         else a ``mapaccum`` of the step in CasADi's virtual machine.
         """
         fn = self._chunk_functions.get(n)
-        return fn if fn is not None else self._loop(n)
+        if fn is not None:
+            return fn
+        with self._lock:
+            if n not in self._loops:
+                self._loops[n] = self._loop(n)
+            return self._loops[n]
 
     def _loop(self, n: int) -> ca.Function:
         """The step repeated ``n`` times (``mapaccum``), with ``h``, ``xd`` and ``p``
@@ -329,6 +351,11 @@ class CompiledDiagram:
         every segment with the same relative output grid shares one integrator.
         """
         key = (tau, rtol, atol)
+        with self._lock:
+            return self._cvodes(key)
+
+    def _cvodes(self, key: tuple) -> ca.Function:
+        tau, rtol, atol = key
         if key not in self._integrators:
             ta, length, s = self.S.sym("ta"), self.S.sym("length"), self.S.sym("tau")
             # p is an input, not p_value baked in: copies from bound() share this cache
@@ -365,7 +392,10 @@ class CompiledDiagram:
         n = len(t_eval)
         xs = np.concatenate([x0.reshape(1, -1), xf.reshape(n - 1, self.engine.nx)])
         if n not in self._output_maps:
-            self._output_maps[n] = BufferedFunction(self._output_map(n))
+            with self._lock:
+                if n not in self._output_map_functions:
+                    self._output_map_functions[n] = self._output_map(n)
+            self._output_maps[n] = BufferedFunction(self._output_map_functions[n])
         ys = self._output_maps[n](t_eval, xs, xdu, self.p_value)[0].reshape(n, -1).copy()
         return xs, ys, xs[-1].copy()
 
