@@ -48,14 +48,23 @@ from typing import Any
 import casadi as ca
 import control as ct
 import numpy as np
+from scipy.linalg import eigh
 
 from .block import Continuous
 from .errors import BlockError, as_block_error
 from .robot import check_model, joint_vector
 from .robot_model import ArmModel
-from .validation import square_matrix
+from .validation import (
+    finite_parameter,
+    format_eigenvalues,
+    positive_definite,
+    positive_integer,
+    positive_scalar,
+    square_matrix,
+)
 
 __all__ = [
+    "BANDWIDTH_RANGE",
     "DEFAULT_BANDWIDTH",
     "MomentumObserver",
     "ObserverGain",
@@ -70,34 +79,68 @@ __all__ = [
 DEFAULT_BANDWIDTH = 200.0
 
 
+#: Observer bandwidths ``w_o`` [rad/s] whose gain :func:`bandwidth_gain` computes
+#: reliably: ``[sqrt(eps), 1/sqrt(eps)] = [1.49e-8, 6.71e7]`` (``eps`` the double
+#: precision, 2.2e-16), i.e. ``Q_tau / R_c = w_o^4`` within ``[eps^2, 1/eps^2]``.  The
+#: filter Riccati equation (21) mixes the entries of size 1 of ``A_c``, ``C_c`` with
+#: ``Q_tau / R_c``; inside this range ``lqe`` returns ``L1 = sqrt(2) w_o``, ``L2 = -w_o^2``
+#: to 1e-11 (measured), outside it the Schur solver loses the design (errors of 1e-9 at
+#: 1e-9 rad/s) and then fails (from 1e10 rad/s; ``w_o^4`` overflows above 1e77).  Whether
+#: a solver can integrate the observer is another matter: a fixed step ``dt`` needs
+#: ``w_o dt <= 1`` for RK4, which the scenario pre-flight checks (the block does not
+#: know ``dt``).
+BANDWIDTH_RANGE = (float(np.sqrt(np.finfo(float).eps)),
+                   float(1.0 / np.sqrt(np.finfo(float).eps)))
+
+
 def _joint_count(n: Any) -> int:
-    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
-        raise ValueError(f"n = {n!r} must be a positive integer (the number of joints)")
-    return int(n)
+    return positive_integer(n, "n", reason="the number of joints")
 
 
 def _positive_definite(value: Any, n: int, what: str) -> np.ndarray:
-    arr = square_matrix(value, n, what)
-    scale = max(1.0, float(np.max(np.abs(arr))))
-    if np.max(np.abs(arr - arr.T)) > 1e-12 * scale:
-        raise ValueError(f"{what} must be symmetric, got {arr.tolist()}")
-    arr = 0.5 * (arr + arr.T)
-    lowest = float(np.linalg.eigvalsh(arr)[0])
-    if lowest <= 0.0:
-        raise ValueError(f"{what} must be positive definite (a covariance; a zero entry means "
-                         f"that joint's estimate never moves), but its smallest eigenvalue is "
-                         f"{lowest:.6g}: {what} = {arr.tolist()}")
-    return arr
+    return positive_definite(value, n, what, reason="a covariance; a zero entry means that "
+                             "joint's estimate never moves")
+
+
+def _design_range(Q_tau: np.ndarray, R_c: np.ndarray) -> None:
+    """Refuse ``Q_tau / R_c`` (the generalized eigenvalues) outside ``BANDWIDTH_RANGE ** 4``."""
+    sq, sr = float(np.max(np.abs(Q_tau))), float(np.max(np.abs(R_c)))
+    ratio = eigh(Q_tau / sq, R_c / sr, eigvals_only=True) * (sq / sr)
+    lo, hi = (w**4 for w in BANDWIDTH_RANGE)
+    if not (np.all(np.isfinite(ratio)) and ratio.min() >= lo and ratio.max() <= hi):
+        raise ValueError(
+            f"Q_tau / R_c (the eigenvalues of R_c^-1 Q_tau: {ratio.tolist()}) must lie within "
+            f"[eps^2, 1/eps^2] = [{lo:.3g}, {hi:.3g}], i.e. an observer bandwidth (Q_tau / "
+            f"R_c)^(1/4) within [{BANDWIDTH_RANGE[0]:.3g}, {BANDWIDTH_RANGE[1]:.3g}] rad/s: "
+            "beyond it the filter Riccati equation (21) mixes entries of size 1 and "
+            "Q_tau / R_c beyond double precision, and its solution loses the design")
+
+
+def _finite_eigenvalues(M: np.ndarray, what: str) -> np.ndarray:
+    with np.errstate(all="ignore"):
+        eig = np.linalg.eigvals(M)
+    if not np.all(np.isfinite(eig)):
+        raise ValueError(f"the eigenvalues of {what} are not finite (entries up to "
+                         f"{float(np.max(np.abs(M))):.3g}): use gains and a torque model of a "
+                         f"size double precision can hold, e.g. bandwidth_gain(n, w_o) with w_o "
+                         f"<= {BANDWIDTH_RANGE[1]:.3g} rad/s")
+    return eig
 
 
 def _torque_model(A_tau: Any, n: int) -> np.ndarray:
     if A_tau is None:
         return np.zeros((n, n))
     arr = square_matrix(A_tau, n, "A_tau")
-    if np.any(arr) and np.any(np.linalg.eigvals(arr).real >= 0.0):
+    eig = _finite_eigenvalues(arr, "A_tau") if np.any(arr) else np.zeros(0)
+    if np.any(eig.real >= 0.0):
         raise ValueError(f"A_tau must be zero (a constant-torque model) or Hurwitz, e.g. a "
                          f"negative diagonal (eq. 15), but its eigenvalues are "
-                         f"{np.round(np.linalg.eigvals(arr), 6).tolist()}")
+                         f"{format_eigenvalues(eig)}")
+    if np.any(np.abs(eig) > BANDWIDTH_RANGE[1]):
+        raise ValueError(f"A_tau has the eigenvalues {format_eigenvalues(eig)}: its rates "
+                         f"must be at most 1/sqrt(eps) = {BANDWIDTH_RANGE[1]:.3g} 1/s in size, "
+                         "the range of observer rates the filter Riccati equation (21) is "
+                         "solved reliably in (BANDWIDTH_RANGE)")
     return arr
 
 
@@ -165,10 +208,11 @@ class ObserverGain:
 def _gain(L: np.ndarray, A_tau: np.ndarray, **extra: Any) -> ObserverGain:
     n = A_tau.shape[0]
     A_c, _, C_c = observer_matrices(n, A_tau)
-    eig = np.sort_complex(np.linalg.eigvals(A_c - L @ C_c))
+    eig = np.sort_complex(_finite_eigenvalues(A_c - L @ C_c, "the observer error dynamics "
+                                              "A_c - L C_c (gains L1, L2, A_tau)"))
     if np.any(eig.real >= 0.0):
         raise ValueError(f"the observer error dynamics A_c - L C_c are not stable: eigenvalues "
-                         f"{np.round(eig, 6).tolist()}; a stable gain has L1 > 0 and L2 < 0 "
+                         f"{format_eigenvalues(eig)}; a stable gain has L1 > 0 and L2 < 0 "
                          "(e.g. L1 = sqrt(2) w_o, L2 = -w_o^2)")
     return ObserverGain(L, L[:n].copy(), L[n:].copy(), eig, A_tau, **extra)
 
@@ -213,6 +257,7 @@ def observer_gain(n: int, Q_tau: Any, R_c: Any, A_tau: Any = None) -> ObserverGa
     Q_tau = _positive_definite(Q_tau, n, "Q_tau")
     R_c = _positive_definite(R_c, n, "R_c")
     A_tau = _torque_model(A_tau, n)
+    _design_range(Q_tau, R_c)
     A_c, _, C_c = observer_matrices(n, A_tau)
     rank = np.linalg.matrix_rank(ct.obsv(A_c, C_c))
     if rank < 2 * n:  # cannot happen with C_c = [I, 0]; kept as the paper's stated check
@@ -220,7 +265,7 @@ def observer_gain(n: int, Q_tau: Any, R_c: Any, A_tau: Any = None) -> ObserverGa
     Q_c = np.block([[np.zeros((n, n)), np.zeros((n, n))], [np.zeros((n, n)), Q_tau]])
     try:
         L, P, _ = ct.lqe(A_c, np.eye(2 * n), C_c, Q_c, R_c)
-    except (np.linalg.LinAlgError, ValueError) as exc:
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError, ct.ControlArgument) as exc:
         raise ValueError(f"the filter Riccati equation (21) has no stabilizing solution for "
                          f"Q_tau = {Q_tau.tolist()}, R_c = {R_c.tolist()}: {exc}") from exc
     return _gain(np.asarray(L, dtype=float), A_tau, P=np.asarray(P, dtype=float), Q_c=Q_c,
@@ -231,18 +276,26 @@ def bandwidth_gain(n: int, w_o: float = DEFAULT_BANDWIDTH, A_tau: Any = None) ->
     """:func:`observer_gain` with ``Q_tau = w_o^4 I``, ``R_c = I``: error poles at
     ``w_o`` (Butterworth when ``A_tau = 0``).
 
+    Raises
+    ------
+    ValueError
+        ``w_o`` not a finite positive number, or outside :data:`BANDWIDTH_RANGE`
+        (``[1.49e-8, 6.71e7]`` rad/s), where the Riccati design is not reliable.
+
     Examples
     --------
     >>> g = bandwidth_gain(2, 50.0)
     >>> np.diag(g.L1).round(4), np.diag(g.L2).round(4), round(g.decay_rate, 4)
     (array([70.7107, 70.7107]), array([-2500., -2500.]), 35.3553)
     """
-    try:
-        w_o = float(w_o)
-    except (TypeError, ValueError):
-        raise ValueError(f"w_o = {w_o!r} must be a positive number [rad/s]") from None
-    if not (np.isfinite(w_o) and w_o > 0):
-        raise ValueError(f"w_o = {w_o!r} must be a positive, finite frequency [rad/s]")
+    w_o = positive_scalar(w_o, "w_o", unit="rad/s")
+    lo, hi = BANDWIDTH_RANGE
+    if not lo <= w_o <= hi:
+        raise ValueError(f"w_o = {w_o!r} rad/s is outside [sqrt(eps), 1/sqrt(eps)] = "
+                         f"[{lo:.3g}, {hi:.3g}] rad/s, the bandwidths whose gain the filter "
+                         f"Riccati equation (21) gives reliably (Q_tau / R_c = w_o^4 = "
+                         f"{w_o:.3g}^4 must lie within [eps^2, 1/eps^2]); a fixed-step solver "
+                         f"would need dt below about {1.0 / w_o:.3g} s for it anyway")
     return observer_gain(n, w_o**4, 1.0, A_tau)
 
 
@@ -394,6 +447,8 @@ class MomentumObserver(Continuous):
         if gain.n != n:
             raise BlockError(f"parameter 'gain' is for {gain.n} joints but the model has {n}",
                              block=self.name)
+        for what in ("L1", "L2", "A_tau"):  # an ObserverGain written by hand may hold NaN
+            finite_parameter(getattr(gain, what), f"gain.{what}", self.name)
         self.gain = gain
         p0 = joint_vector(p0, n, "p0", self.name)
         tau0 = joint_vector(tau0, n, "tau0", self.name)
