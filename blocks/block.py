@@ -61,12 +61,14 @@ tracing for a compiled diagram):
   inputs (a state, a held sample): it is what lets feedback loops through
   the block without an algebraic loop;
 * an output must really not depend on inputs it does not declare: when a
-  loop runs through a block's non-feedthrough output, the scheduler calls
-  ``output`` once early for that output, with the other inputs still
-  holding their previous values (zeros at the very first evaluation), and
-  keeps only that output.  So ``output`` must not fail on such values (a
-  ``solve`` with an input matrix guards against a zero one, or the block
-  is split into two blocks).
+  loop runs through a block's non-feedthrough output, the scheduler
+  computes that output early, before the block's other inputs are
+  evaluated.  Define ``output_<port>(...)`` (same arguments as ``output``)
+  for such an output and the scheduler calls it alone; otherwise it calls
+  ``output`` with the other inputs still holding their previous values
+  (zeros at the very first evaluation) and keeps only that output, so
+  ``output`` must not fail on such values.  A block that defines an
+  ``output_<port>`` for every output port need not define ``output``.
 
 Examples
 --------
@@ -103,6 +105,7 @@ import numpy as np
 from .errors import BlockDefinitionError, BlockError
 
 __all__ = [
+    "PORT_OUTPUT_PREFIX",
     "Block",
     "Continuous",
     "Discrete",
@@ -275,6 +278,14 @@ class Block:
         if cls.category is None or abstract:
             return
         wanted = _SIGNATURES[cls.category]
+        per_port = [m for m in vars(cls) if m.startswith(PORT_OUTPUT_PREFIX)]
+        if per_port and "output" not in wanted:
+            raise BlockDefinitionError(f"{cls.__name__} is a {cls.category} block and has no "
+                                       f"outputs, so it may not define {per_port[0]}()")
+        for method in per_port:
+            _check_signature(cls, method, wanted["output"])
+        if per_port and getattr(cls, "output", None) is getattr(Block, "output", None):
+            cls.output = _composed_output  # output() from the per-port functions
         for method in _METHODS:
             impl = getattr(cls, method, None)
             defined = impl is not None and impl is not getattr(Block, method, None)
@@ -441,10 +452,36 @@ class Block:
                                  block=self.name) from None
         return arr
 
+    def port_output(self, port: str) -> Any:
+        """The block's function for output ``port`` alone (``output_<port>``), or None.
+
+        A block whose outputs differ in feedthrough may define one; the
+        scheduler then computes each output from the inputs it declares
+        instead of calling ``output`` with inputs not evaluated yet.
+        """
+        return getattr(self, PORT_OUTPUT_PREFIX + port, None)
+
     def __repr__(self) -> str:
         ins = ", ".join(f"{p.name}{list(p.shape)}" for p in self.inputs.values())
         outs = ", ".join(f"{p.name}{list(p.shape)}" for p in self.outputs.values())
         return f"<{type(self).__name__} '{self.name}': ({ins}) -> ({outs})>"
+
+
+#: A method ``output_<port>`` computes that output port alone (same arguments as ``output``).
+PORT_OUTPUT_PREFIX = "output_"
+
+
+def _composed_output(self: Block, *args: Any) -> Any:
+    """``output`` of a block that defines one ``output_<port>`` function per output port."""
+    values = []
+    for name in self.outputs:
+        fn = self.port_output(name)
+        if fn is None:
+            raise BlockError(f"defines per-port output functions but none for output '{name}': "
+                             f"define {PORT_OUTPUT_PREFIX}{name}(...) too, or output(...)",
+                             block=self.name, port=name)
+        values.append(fn(*args))
+    return values[0] if len(values) == 1 else tuple(values)
 
 
 def _check_signature(cls: type, method: str, expected: tuple[str, ...]) -> None:

@@ -163,10 +163,22 @@ class Engine:
             b = leaf.block
             kind = _KIND[b.category]
             fn = b.output
+            names = list(b.outputs)
+            # a group split from its block (mixed feedthrough) computes its ports alone
+            # when the block has a function per port: no call with stale inputs
+            per_port = [b.port_output(names[k]) for k in ports] \
+                if len(ports) < len(names) else []
+            partial = bool(per_port) and all(f is not None for f in per_port)
+            if partial:
+                fn = per_port[0] if len(ports) == 1 else _ports_together(per_port)
             if kind in (2, 4) and len(b.state_shape) > 1:
                 fn = _reshaping(fn, b.state_shape, kind == 4, False, view)
-            if len(b.outputs) == 1:
-                store: Any = leaf.output_slots[0]
+            if partial and len(ports) == 1:
+                store: Any = leaf.output_slots[ports[0]]
+            elif partial:
+                store = tuple((i, leaf.output_slots[k]) for i, k in enumerate(ports))
+            elif len(b.outputs) == 1:
+                store = leaf.output_slots[0]
             elif len(ports) == len(b.outputs):
                 store = slice(leaf.output_slots[0], leaf.output_slots[-1] + 1)
             else:
@@ -174,7 +186,7 @@ class Engine:
             post = {"hot": None, "checked": self._checked_output,
                     "trace": _traced_output}[mode]
             if post is not None:
-                post = _bind_output(post, self, leaf, ports)
+                post = _bind_output(post, self, leaf, ports, partial)
             outputs.append((kind, fn, _gatherer(leaf.input_slots), params[leaf.index],
                             self._index[leaf.index], self._dindex.get(leaf.index), store,
                             post, g))
@@ -290,10 +302,10 @@ class Engine:
             f"t = {t:.9g} s ({state}inputs: {_values(u, leaf.block) or 'none'})",
             time=t, block=leaf.name)
 
-    def _checked_output(self, leaf: Leaf, ports: tuple[int, ...], t: float, u: tuple,
-                        raw: Any) -> Any:
+    def _checked_output(self, leaf: Leaf, ports: tuple[int, ...], partial: bool, t: float,
+                        u: tuple, raw: Any) -> Any:
         b = leaf.block
-        values = output_tuple(b, raw)
+        values = _port_values(b, ports, partial, raw)
         out_ports = list(b.outputs.values())
         last, last_t = self._last
         for k in ports:
@@ -322,7 +334,7 @@ class Engine:
                     "the block's math (division by zero, overflow) or, if the "
                     "simulation went unstable, the gains and the step size",
                     time=t, block=leaf.name, port=port.name)
-        return values[0] if len(b.outputs) == 1 else values
+        return _for_store(b, ports, partial, values)
 
     def _checked_derivative(self, leaf: Leaf, t: float, x: np.ndarray, u: tuple,
                             d: Any) -> np.ndarray:
@@ -453,10 +465,34 @@ class Engine:
         return f"state[{i}]"
 
 
-def _bind_output(post: Any, engine: Engine, leaf: Leaf, ports: tuple[int, ...]) -> Any:
+def _ports_together(functions: list) -> Any:
+    """Call the per-port output functions of a split group; their values in port order."""
+    def call(*args: Any) -> tuple:
+        return tuple(f(*args) for f in functions)
+    return call
+
+
+def _port_values(block: Block, ports: tuple[int, ...], partial: bool, raw: Any) -> dict:
+    """The group's raw value as ``{port index: value}``."""
+    if partial:
+        return dict(zip(ports, raw if len(ports) > 1 else (raw,)))
+    return dict(enumerate(output_tuple(block, raw)))
+
+
+def _for_store(block: Block, ports: tuple[int, ...], partial: bool, values: dict) -> Any:
+    """The checked or traced values in the layout the group's store expects."""
+    if partial:
+        return values[ports[0]] if len(ports) == 1 else tuple(values[k] for k in ports)
+    if len(block.outputs) == 1:
+        return values[0]
+    return tuple(values[k] for k in range(len(block.outputs)))
+
+
+def _bind_output(post: Any, engine: Engine, leaf: Leaf, ports: tuple[int, ...],
+                 partial: bool) -> Any:
     if post is _traced_output:
-        return lambda t, u, raw: _traced_output(leaf, ports, raw)
-    return lambda t, u, raw: post(leaf, ports, t, u, raw)
+        return lambda t, u, raw: _traced_output(leaf, ports, partial, raw)
+    return lambda t, u, raw: post(leaf, ports, partial, t, u, raw)
 
 
 def _bind_derivative(post: Any, engine: Engine, leaf: Leaf) -> Any:
@@ -465,18 +501,17 @@ def _bind_derivative(post: Any, engine: Engine, leaf: Leaf) -> Any:
     return lambda t, x, u, d: post(leaf, t, x, u, d)
 
 
-def _traced_output(leaf: Leaf, ports: tuple[int, ...], raw: Any) -> Any:
+def _traced_output(leaf: Leaf, ports: tuple[int, ...], partial: bool, raw: Any) -> Any:
     from .compiled import flat_column, port_view  # CasADi-only helpers
 
     b = leaf.block
-    values = output_tuple(b, raw)
+    values = _port_values(b, ports, partial, raw)
     outs = list(b.outputs.values())
-    kept = list(values)
     for k in ports:
         shape = outs[k].shape
-        kept[k] = port_view(flat_column(values[k], shape, f"output '{outs[k].name}'",
-                                        leaf.name), shape)
-    return kept[0] if len(b.outputs) == 1 else tuple(kept)
+        values[k] = port_view(flat_column(values[k], shape, f"output '{outs[k].name}'",
+                                          leaf.name), shape)
+    return _for_store(b, ports, partial, values)
 
 
 def _traced_derivative(leaf: Leaf, d: Any) -> Any:
