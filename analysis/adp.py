@@ -70,12 +70,17 @@ from typing import Any
 
 import numpy as np
 
+from admittance.blocks.validation import format_eigenvalues
+
 from .adp_data import IntervalData, concatenate_data, exploration_noise, linear_system_data
-from .lqr import as_matrix, check_weight
+from .lqr import NotStabilizingError, as_matrix, check_weight
 
 __all__ = [
     "CONDITION_WARNING",
+    "GROWTH_FACTOR",
     "RANK_TOLERANCE",
+    "STABILITY_RESIDUAL",
+    "STABILITY_TOLERANCE",
     "IllConditionedDataWarning",
     "IntervalData",
     "PolicyIterate",
@@ -104,6 +109,25 @@ CONDITION_WARNING = 1e8
 #: 1e-16; ``1e-10`` is far above that rounding and far below any excitation
 #: worth learning from (which the condition warning then judges).
 RANK_TOLERANCE = 1e-10
+
+
+#: ``P_0``, the value matrix of ``K0`` solved from the data, may have eigenvalues down to
+#: this fraction of its largest (plus the step's relative residual) below zero, as
+#: rounding and data error, before :func:`policy_iteration` finds that ``K0`` does not
+#: stabilize the system (the ``P_0`` of a stabilizing ``K0`` is positive semidefinite).
+STABILITY_TOLERANCE = 1e-8
+
+#: The test of ``P_0`` is made only when the first step's relative least-squares residual
+#: is at most this: data that fit eq. (32) so well come from a linear system (accurate
+#: integration leaves 1e-10 or less), and then an indefinite ``P_0`` can only be the
+#: policy's.  Data that do not fit it (an observer's lag, a transient) can give an
+#: indefinite ``P_0`` under a stabilizing ``K0``.
+STABILITY_RESIDUAL = 1e-6
+
+#: ``int xi^T xi dt`` over an interval rising by this factor or more (``|xi|`` a
+#: hundredfold) over the final rows, each larger than the one before, marks data from a
+#: closed loop that grows: the behaviour policy does not stabilize the system.
+GROWTH_FACTOR = 1e4
 
 
 class RankDeficientDataError(ValueError):
@@ -379,9 +403,13 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
     R
         Input weight ``r x r``, symmetric positive definite.
     K0
-        Initial gain ``r x m``.  It must stabilize the (unknown) system, which
-        the data cannot check: with a destabilizing ``K0`` the iterates are
-        meaningless.  It need not be the behaviour policy that made the data.
+        Initial gain ``r x m``.  It must stabilize the (unknown) system.  The
+        data cannot tell directly, but they give its value matrix ``P_0``,
+        which is positive semidefinite for a stabilizing ``K0``: a negative
+        eigenvalue of it raises :class:`NotStabilizingError`.  Data whose size
+        grows over the last intervals (a behaviour policy that does not
+        stabilize) are named in the rank error they usually cause.  ``K0``
+        need not be the behaviour policy that made the data.
     max_iter
         Largest number of steps.
     tol
@@ -412,8 +440,17 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
     RankDeficientDataError
         The rank condition (30) fails; the message gives the rank found, the
         rank needed and what data would supply the rest.
+    NotStabilizingError
+        ``K0`` does not stabilize the system that made the data: ``P_0``, its
+        value matrix solved from them, has an eigenvalue below zero (beyond
+        :data:`STABILITY_TOLERANCE`), which no stabilizing policy's can
+        (:class:`~admittance.analysis.lqr.NotStabilizingError`, a
+        :class:`ValueError`).  Checked when the data fit eq. (32) (the first
+        step's residual at most :data:`STABILITY_RESIDUAL`).  The message gives
+        the eigenvalues and the fix.
     ValueError
-        Bad shapes, ``Q`` not positive semidefinite, ``R`` not positive definite.
+        Bad shapes, non-finite ``K0``, ``Q`` not positive semidefinite, ``R``
+        not positive definite.
 
     Notes
     -----
@@ -437,8 +474,11 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
     """
     # K0 (r x m) fixes the sizes; Q and R may then be scalars or diagonals.
     K = np.atleast_2d(np.asarray(K0, dtype=float))
-    if K.ndim != 2 or not np.all(np.isfinite(K)):
+    if K.ndim != 2:
         raise ValueError(f"K0 must be a finite r x m matrix, got shape {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise ValueError(f"K0 has non-finite entries {K.tolist()}: the initial gain must be a "
+                         "finite r x m matrix")
     r, m = K.shape
     for what, value, size in (("Q", Q, m), ("R", R, r)):
         if np.ndim(value) == 2 and np.shape(value) != (size, size):
@@ -451,6 +491,7 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
     if not tol > 0:
         raise ValueError(f"tol = {tol!r} must be positive")
     dxx, Ixx, Ixu = _check_data(delta_xixi, I_xixi, I_xiu, m, r)
+    growth = _data_growth(Ixx, m)
     project, removed = _nuisance_projector(nuisance, dxx.shape[0])
     if removed:
         dxx, Ixx, Ixu = project(dxx), project(Ixx), project(Ixu)
@@ -459,7 +500,7 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
     needed = n_p + m * r
     rank = excitation_rank(Ixx, Ixu, rank_tol=rank_tol)
     if rank < needed:
-        message = _rank_message(rank, needed, dxx.shape[0], m, r)
+        message = _rank_message(rank, needed, dxx.shape[0], m, r, growth)
         if removed:
             message += (f" ({removed} of the {dxx.shape[0]} rows were spent on removing the "
                         "observer's start-up transient from the data: start the data later, "
@@ -490,6 +531,8 @@ def policy_iteration(delta_xixi: Any, I_xixi: Any, I_xiu: Any, Q: Any, R: Any, K
         P = unhalf_vec(solution[:n_p], m)
         K_next = solution[n_p:].reshape(r, m, order="F")
         change = float("inf") if P_prev is None else float(np.linalg.norm(P - P_prev))
+        if k == 0:
+            _check_initial_value(P, K, Q, R, residual, growth)
         iterations.append(PolicyIterate(k, K, P, K_next, change, condition, residual))
         K, P_prev = K_next, P
         if change < tol:
@@ -524,14 +567,79 @@ def _nuisance_projector(nuisance: Any, rows: int) -> tuple[Callable[[np.ndarray]
     return (lambda X: X - U @ (U.T @ X)), U.shape[1]
 
 
-def _rank_message(rank: int, needed: int, l: int, m: int, r: int) -> str:
+def _data_growth(I_xixi: np.ndarray, m: int) -> tuple[float, int] | None:
+    """``(factor, k)`` when ``int xi^T xi dt`` rose ``factor >=`` :data:`GROWTH_FACTOR`
+    fold over the last ``k`` intervals (at least 2 and a quarter of the rows), every one
+    larger than the one before; ``None`` otherwise."""
+    energy = np.asarray(I_xixi, dtype=float)[:, [i * m + i for i in range(m)]].sum(axis=1)
+    last = energy.size - 1
+    k = 0
+    while k < last and energy[last - k - 1] < energy[last - k]:
+        k += 1
+    if k < max(2, energy.size // 4) or not energy[last - k] > 0:
+        return None
+    factor = float(energy[last] / energy[last - k])
+    return (factor, k) if factor >= GROWTH_FACTOR else None
+
+
+def _growth_note(factor: float, k: int, advice: bool = True) -> str:
+    text = (f" The data grow: the integral of xi^T xi over an interval rose {factor:.3g}-fold "
+            f"over the last {k} intervals, each larger than the one before (|xi| x "
+            f"{factor ** (0.5 / k):.3g} per interval).")
+    if advice:
+        text += (" Such data come from a behaviour policy u = -K0 xi + phi that does not "
+                 "stabilize the system, most likely, and their largest rows swamp the others, "
+                 "which makes directions look unexcited: check that K0 stabilizes it (every "
+                 "eigenvalue of A - B K0 with a negative real part; for the environment "
+                 "C_E q~' + G_E q~ = -u, K1 < G_E on every joint) before adding excitation.")
+    return text
+
+
+def _check_initial_value(P: np.ndarray, K0: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                         residual: float, growth: tuple[float, int] | None) -> None:
+    """Raise :class:`~admittance.analysis.lqr.NotStabilizingError` when ``P_0``, the value
+    matrix of ``K0`` solved from data that fit eq. (32) (residual at most
+    :data:`STABILITY_RESIDUAL`), has a negative eigenvalue."""
+    if not residual <= STABILITY_RESIDUAL:
+        return
+    eig = np.linalg.eigvalsh(P)
+    scale = float(np.max(np.abs(eig), initial=0.0))
+    negative = eig[eig < -(STABILITY_TOLERANCE + residual) * scale]
+    if not negative.size:
+        return
+    weight = float(np.linalg.eigvalsh(Q + K0.T @ R @ K0)[0])
+    text = (f"K0 = {K0.tolist()} does not stabilize the system that made the data: its value "
+            f"matrix P_0, solved from them at the first step (eq. 32), has the negative "
+            f"eigenvalue(s) {format_eigenvalues(negative)} (all: {format_eigenvalues(eig)}), "
+            "but the value of a stabilizing policy, P_0 = int exp((A - B K0)^T t) (Q + K0^T R "
+            "K0) exp((A - B K0) t) dt, is positive semidefinite. So A - B K0 has an eigenvalue "
+            "with a nonnegative real part")
+    if weight > 0:
+        text += (f"; with Q + K0^T R K0 positive definite (smallest eigenvalue {weight:.3g}), "
+                 f"exactly {negative.size} in the open right half plane, as many as P_0 has "
+                 "negative eigenvalues (the inertia theorem of the Lyapunov equation)")
+    text += (". From it the iteration would converge to a solution of the Riccati equation that "
+             "does not stabilize either. Fix: start from a K0 that makes every eigenvalue of A "
+             "- B K0 have a negative real part (for the environment C_E q~' + G_E q~ = -u: "
+             "K1 < G_E on every joint, the eigenvalue (K1 - G_E) / C_E < 0), and make the data "
+             "with a stabilizing behaviour policy.")
+    if growth is not None:
+        text += _growth_note(*growth, advice=False)
+    raise NotStabilizingError(text)
+
+
+def _rank_message(rank: int, needed: int, l: int, m: int, r: int,
+                  growth: tuple[float, int] | None = None) -> str:
     text = (f"rank([I_xixi, I_xiu]) = {rank}, but the rank condition (eq. 30) needs "
             f"m(m+1)/2 + m r = {m * (m + 1) // 2} + {m * r} = {needed} (m = {m} states, r = {r} "
             f"inputs): {needed - rank} direction(s) of the data are not excited. ")
+    if growth is not None:
+        text += _growth_note(*growth)[1:] + " "
     if l < needed:
         text += f"There are only {l} intervals: collect at least {needed}. "
-    text += ("Remedies: more data intervals; richer exploration noise (more frequencies, "
-             "independent on every input)")
+    text += ("Remedies" if growth is None else "Otherwise, the remedies are") + (
+        ": more data intervals; richer exploration noise (more frequencies, "
+        "independent on every input)")
     if m > 2:
         text += ("; for n > 1 joints whose desired offsets all decay with the same exosystem "
                  "(proportional q~_d), one episode cannot excite the cross terms: learn each "

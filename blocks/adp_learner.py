@@ -50,19 +50,55 @@ from typing import Any
 import numpy as np
 
 from .block import Function, Hybrid
-from .errors import BlockError, as_block_error
-from .validation import policy_gain, square_matrix
+from .errors import BlockError
+from .validation import (
+    finite_parameter,
+    format_eigenvalues,
+    nonnegative_scalar,
+    policy_gain,
+    positive_definite,
+    positive_integer,
+    positive_scalar,
+    square_matrix,
+)
 
-__all__ = ["FREE_RESPONSE_DECAYS", "ADPLearner", "PolicyState"]
+__all__ = ["FREE_RESPONSE_DECAYS", "MAX_DISCRETE_ENTRIES", "ADPLearner", "PolicyState"]
 
 #: The learner removes the start-up free response when ``decay * start`` is below this
 #: (``exp(-40) = 4e-18``: later, the transient is below rounding in the data).
 FREE_RESPONSE_DECAYS = 40.0
 
 
+#: Largest discrete state of a learner [entries]: it holds every row of the data, and
+#: the simulator copies it at every boundary (``2**27`` float64 entries = 1 GiB).
+MAX_DISCRETE_ENTRIES = 2**27
+
+
 def _weight(value: Any, n: int, what: str, block: str) -> np.ndarray:
-    with as_block_error(block):
-        return square_matrix(value, n, f"parameter '{what}'")
+    return square_matrix(value, n, what, block)
+
+
+def _flag(value: Any, what: str, block: str, *, none: bool = False) -> bool | None:
+    if none and value is None:
+        return None
+    if not isinstance(value, (bool, np.bool_)):
+        allowed = "True, False or None" if none else "True or False"
+        raise BlockError(f"parameter '{what}' must be {allowed}, got {value!r}", block=block)
+    return bool(value)
+
+
+def _cost_weights(Q: Any, R: Any, n: int, block: str) -> tuple[np.ndarray, np.ndarray]:
+    """``Q`` (symmetric positive semidefinite) and ``R`` (symmetric positive definite), by
+    the rule the policy iteration applies to them at the learning event
+    (:func:`admittance.analysis.lqr.check_weight`, absolute below unit size: ``floor=1``)."""
+    # Qbar = [[Q, -Q], [-Q, Q]] has the eigenvalues 2 eig(Q) and 0: half of check_weight's
+    # 1e-12 on Qbar is the tolerance on Q
+    Qn = positive_definite(Q, n, "Q", block, semidefinite=True, floor=1.0, rtol=0.5e-12,
+                           reason="the tracking weight of eq. 9; the state weight is "
+                                  "Qbar = [[Q, -Q], [-Q, Q]]")
+    Rn = positive_definite(R, n, "R", block, floor=1.0,
+                           reason="the torque weight of eq. 9: R^-1 appears in K = R^-1 B^T P")
+    return Qn, Rn
 
 
 def _observer_filter(gains: Any, n: int, block: str) -> tuple[np.ndarray, ...]:
@@ -83,6 +119,16 @@ def _observer_filter(gains: Any, n: int, block: str) -> tuple[np.ndarray, ...]:
                          block=block)
     L1, L2 = (_weight(g, n, w, block) for g, w in zip(gains[:2], ("L1", "L2")))
     A_tau = _weight(gains[2] if len(gains) == 3 else 0.0, n, "A_tau", block)
+    F = np.block([[-L1, np.eye(n)], [L2, A_tau]])  # the observer's error dynamics
+    with np.errstate(all="ignore"):
+        eig = np.linalg.eigvals(F)
+    if not np.all(np.isfinite(eig)) or np.any(eig.real >= 0.0):
+        raise BlockError(f"parameter 'observer': the gains L1 = {L1.tolist()}, L2 = "
+                         f"{L2.tolist()}, A_tau = {A_tau.tolist()} give error dynamics "
+                         f"[[-L1, I], [L2, A_tau]] with the eigenvalues "
+                         f"{format_eigenvalues(eig)}, which must all have a negative real "
+                         "part (a stable observer: L1 > 0, L2 < 0, e.g. bandwidth_gain)",
+                         block=block)
     return L1, L2, A_tau
 
 
@@ -112,9 +158,10 @@ class PolicyState(Function):
 
     def __init__(self, q0: Any, *, n: int | None = None, name: str | None = None):
         super().__init__(name)
-        q0 = np.atleast_1d(np.asarray(q0, dtype=float))
-        n = q0.size if n is None else int(n)
-        if q0.ndim != 1 or q0.size not in (1, n) or not np.all(np.isfinite(q0)) or n < 1:
+        q0 = np.atleast_1d(finite_parameter(q0, "q0", self.name, "a real scalar or vector"))
+        n = q0.size if n is None else positive_integer(n, "n", self.name,
+                                                       reason="the number of joints")
+        if q0.ndim != 1 or q0.size not in (1, n) or n < 1:
             raise BlockError(f"parameter 'q0' must be a finite scalar or ({n},) vector, got "
                              f"{q0}", block=self.name)
         self.add_input("q", n, unit="rad", description="joint angles")
@@ -168,7 +215,8 @@ class ADPLearner(Hybrid):
         above ~1e-17 of its size at the first boundary.  Needs
         ``match_observer`` with an ``observer``.
     max_iter, tol : optional
-        Passed to :func:`~admittance.analysis.adp.policy_iteration`.
+        Passed to :func:`~admittance.analysis.adp.policy_iteration`: an
+        integer ``>= 1`` and a finite number ``> 0``.
     name : str, optional
         Block name.
 
@@ -199,10 +247,20 @@ class ADPLearner(Hybrid):
     Raises
     ------
     BlockError
-        At construction: bad shapes, a coupled ``Q`` or ``R`` with
-        ``decoupled=True``, an observer without gains.  During
-        the simulation (as a :class:`SimulationError`): data whose rank is too
-        low, with the advice what to change.
+        At construction, with the value and the rule: bad shapes, a
+        non-finite ``K0``, ``Q`` not symmetric positive semidefinite or ``R``
+        not symmetric positive definite (the rule the policy iteration applies
+        at the learning event), a coupled ``Q`` or ``R`` with
+        ``decoupled=True``, ``interval`` not finite and ``> 0``, ``intervals``
+        or ``max_iter`` not an integer ``>= 1``, ``start`` not finite and
+        ``>= 0``, ``tol`` not finite and ``> 0``, flags that are not ``bool``,
+        observer gains that are missing or not a stable observer, or data
+        beyond :data:`MAX_DISCRETE_ENTRIES`.  During the simulation (as a
+        :class:`SimulationError`): data whose rank is too low, with the advice
+        what to change, and a ``K0`` the data show not to stabilize the
+        system (:func:`~admittance.analysis.adp.policy_iteration`), with the
+        growth rate of the data when they grow.  The learner does not know the
+        environment's ``A``, ``B``, so it cannot check ``K0`` at construction.
 
     Examples
     --------
@@ -218,14 +276,22 @@ class ADPLearner(Hybrid):
                  max_iter: int = 30, tol: float = 1e-12, name: str | None = None):
         super().__init__(name)
         block = self.name
-        with as_block_error(block):
-            K0 = policy_gain(K0)
+        K0 = policy_gain(K0, block=block)
         n = K0.shape[0]
-        Qn, Rn = _weight(Q, n, "Q", block), _weight(R, n, "R", block)
-        if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) \
-                or intervals < 1:
-            raise BlockError(f"parameter 'intervals' must be a positive integer, got "
-                             f"{intervals!r}", block=block)
+        Qn, Rn = _cost_weights(Q, R, n, block)
+        interval = positive_scalar(interval, "interval", block, unit="s",
+                                   reason="the length of one data interval")
+        intervals = positive_integer(intervals, "intervals", block,
+                                     reason="the number of rows to learn from")
+        start = nonnegative_scalar(start, "start", block, unit="s",
+                                   reason="the time of the first interval boundary")
+        max_iter = positive_integer(max_iter, "max_iter", block,
+                                    reason="the largest number of policy-iteration steps")
+        tol = positive_scalar(tol, "tol", block, reason="the policy iteration stops when "
+                              "||P_k - P_k-1||_F < tol")
+        decoupled = _flag(decoupled, "decoupled", block)
+        match_observer = _flag(match_observer, "match_observer", block)
+        free_response = _flag(free_response, "free_response", block, none=True)
         if decoupled:
             for what, M in (("Q", Qn), ("R", Rn)):
                 if np.any(M - np.diag(np.diag(M))):
@@ -238,12 +304,14 @@ class ADPLearner(Hybrid):
         self._n, self._groups = n, [(np.array(a), np.array(b)) for a, b in groups]
         self._xi_index = np.array([a for a, _ in groups])
         self._u_index = np.array([b for _, b in groups])
+        for xi_idx, u_idx in self._groups:  # what each policy iteration will be given
+            Qg = Qn[np.ix_(xi_idx[xi_idx < n], xi_idx[xi_idx < n])]
+            positive_definite(np.block([[Qg, -Qg], [-Qg, Qg]]), 2 * len(Qg), "Q", block,
+                              semidefinite=True, floor=1.0,
+                              reason="its state weight [[Q, -Q], [-Q, Q]] per problem")
+            positive_definite(Rn[np.ix_(u_idx, u_idx)], len(u_idx), "R", block, floor=1.0)
         mg, rg, G, m = len(groups[0][0]), len(groups[0][1]), len(groups), 2 * n
-        self._sizes = (G, int(intervals), mg, rg)
-        start = float(start)
-        if not (np.isfinite(start) and start >= 0):
-            raise BlockError(f"parameter 'start' must be a finite time >= 0 [s], got {start!r}",
-                             block=block)
+        self._sizes = (G, intervals, mg, rg)
         nz = 0
         if match_observer and observer is not None:
             L1, L2, A_tau = _observer_filter(observer, n, block)
@@ -281,6 +349,11 @@ class ADPLearner(Hybrid):
         for key, size in sizes.items():
             self._layout[key] = slice(offset, offset + size)
             offset += size
+        if offset > MAX_DISCRETE_ENTRIES:
+            raise BlockError(f"parameter 'intervals' = {intervals} makes the learner keep "
+                             f"{offset:,} numbers of data in its discrete state (at most "
+                             f"{MAX_DISCRETE_ENTRIES:,}, 1 GiB, which the simulator copies at "
+                             "every boundary): use fewer, longer intervals", block=block)
         xd0 = np.zeros(offset)
         xd0[self._layout["K"]] = K0.reshape(-1)
         xd0[self._layout["rank"]] = -1.0
@@ -299,12 +372,12 @@ class ADPLearner(Hybrid):
         x0[self._x_slices[1]] = np.random.default_rng(20180101).uniform(0.5, 1.5, nz)
         self.declare_state(x0.size, x0)
         self.declare_discrete_state(offset, xd0)
-        self.declare_sampling(period=float(interval), offset=float(start))
+        self.declare_sampling(period=interval, offset=start)
         self.add_parameter("K0", K0)
         self.add_parameter("Q", Qn)
         self.add_parameter("R", Rn)
-        self.add_parameter("max_iter", int(max_iter))
-        self.add_parameter("tol", float(tol))
+        self.add_parameter("max_iter", max_iter)
+        self.add_parameter("tol", tol)
 
     # -- the data ---------------------------------------------------------------------
     def unpack(self, xd: Any) -> dict[str, np.ndarray]:
@@ -473,6 +546,7 @@ class ADPLearner(Hybrid):
 
     def _learn(self, xd: np.ndarray, p: Any) -> np.ndarray:
         from admittance.analysis.adp import RankDeficientDataError, policy_iteration
+        from admittance.analysis.lqr import NotStabilizingError
 
         lay, n = self._layout, self._n
         K = xd[lay["K"]].reshape(n, 2 * n).copy()
@@ -484,8 +558,14 @@ class ADPLearner(Hybrid):
                 res = policy_iteration(delta, Ixx, Ixu, Qbar, Rg, K0g, max_iter=p.max_iter,
                                        tol=p.tol, nuisance=nuisance)
             except RankDeficientDataError as exc:
-                advice = self._rank_advice(g, exc, xd[lay["episodes"]][0])
+                advice = self._rank_advice(g, exc, xd[lay["episodes"]][0], Ixx)
                 raise BlockError(advice, block=self.name) from exc
+            except NotStabilizingError as exc:
+                raise BlockError(f"cannot learn {self._problem(g)}: {exc}"
+                                 f"{self._growth_rate(Ixx)} In this learner: K0 is the "
+                                 "parameter K0, the behaviour policy is the loop's (e.g. the "
+                                 "PolicyAdmittance driven by this learner's K).",
+                                 block=self.name) from exc
             xi_idx, u_idx = self._groups[g]
             K[np.ix_(u_idx, xi_idx)] = res.K
             ranks.append(res.rank)
@@ -496,11 +576,30 @@ class ADPLearner(Hybrid):
         xd[lay["iterations"]] = max(iterations)
         return xd
 
-    def _rank_advice(self, g: int, exc: Exception, episodes: int) -> str:
-        G, l = self._sizes[:2]
-        what = (f"joint {g + 1}" if G > 1 else
+    def _problem(self, g: int) -> str:
+        G = self._sizes[0]
+        return (f"joint {g + 1}" if G > 1 else
                 f"the coupled {self._n}-joint problem" if self._n > 1 else "the joint")
-        text = f"cannot learn from {l} intervals of {what}: {exc} "
+
+    def _growth_rate(self, I_xixi: np.ndarray) -> str:
+        """The growth of the data as a rate [1/s] (``''`` when they do not grow)."""
+        from admittance.analysis.adp import _data_growth
+
+        growth = _data_growth(I_xixi, self._sizes[2])
+        if growth is None:
+            return ""
+        factor, k = growth
+        rate = np.log(factor) / (2.0 * k * self.sampling.period)
+        return (f" Over those {k} intervals of {self.sampling.period:g} s, |xi| grew as "
+                f"exp({rate:.3g} t): the loop that made the data has an eigenvalue with a real "
+                f"part of about +{rate:.3g} 1/s.")
+
+    def _rank_advice(self, g: int, exc: Exception, episodes: int, I_xixi: np.ndarray) -> str:
+        G, l = self._sizes[:2]
+        text = f"cannot learn from {l} intervals of {self._problem(g)}: {exc} "
+        growth = self._growth_rate(I_xixi)
+        if growth:
+            return text + growth[1:]
         if G == 1 and self._n > 1:
             need = self._n * (self._n + 1) // 2
             text += (f"In this learner: the data come from {episodes:g} episode(s); within one "
