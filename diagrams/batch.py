@@ -23,7 +23,7 @@ from .backend import traced
 from .build import BuiltDiagram
 from .diagram import Diagram
 from .result import SimulationResult
-from .runners import _Log
+from .runners import RunLog
 from .simulator import simulate
 
 __all__ = ["simulate_batch"]
@@ -147,7 +147,7 @@ def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], para
             raise SimulationError(f"copy {b} of the batch produced a non-finite value; run it "
                                   "alone with simulate() to find the block and port",
                                   time=float(times[-1]))
-        log = _Log(cd.engine)
+        log = RunLog(cd.engine)
         keep = np.arange(n) % log_every == 0
         log.add_chunk(times[keep], states[keep], YS[:, b, :].T[keep])
         log.add_chunk(np.array([t_final]), x_end.reshape(1, -1),

@@ -112,7 +112,7 @@ class BuiltDiagram:
 def _resolve_output(src: Port, prefix: str) -> tuple[str, str]:
     owner = src.owner
     if isinstance(owner, Diagram):
-        inner = owner._exported_outputs[src.name]
+        inner = owner.exported_outputs()[src.name]
         return _resolve_output(inner, prefix + owner.name + ".")
     return (prefix + owner.name, src.name)
 
@@ -120,12 +120,14 @@ def _resolve_output(src: Port, prefix: str) -> tuple[str, str]:
 def _source_of(diagram: Diagram, dst: Port, prefix: str, bindings: dict[str, Any]) -> Any:
     """Where an input gets its value: ("out", block, port), ("value", array) or
     ("unconnected", description)."""
-    if dst in diagram._driver:
-        return ("out", *_resolve_output(diagram._driver[dst], prefix))
-    if dst in diagram._bound_by_export:
-        return bindings[diagram._bound_by_export[dst]]
-    if dst in diagram._fixed:
-        return ("value", diagram._fixed[dst])
+    source = diagram.input_source(dst)
+    if source is not None:
+        kind, what = source
+        if kind == "wire":
+            return ("out", *_resolve_output(what, prefix))
+        if kind == "export":
+            return bindings[what]
+        return ("value", what)
     if dst.default is not None:
         return ("value", dst.default)
     return ("unconnected", prefix + dst.full_name)
@@ -139,7 +141,7 @@ def _flatten(diagram: Diagram, prefix: str, bindings: dict[str, Any], leaves: li
                 src = _source_of(diagram, port, prefix, bindings)
                 if src[0] == "unconnected":
                     inner = ", ".join(prefix + block.name + "." + p.full_name
-                                      for p in block._exported_inputs[name])
+                                      for p in block.exported_input_targets(name))
                     src = ("unconnected", f"{prefix}{block.name}.{name} (drives {inner})")
                 sub[name] = src
             _flatten(block, prefix + block.name + ".", sub, leaves)
@@ -358,7 +360,7 @@ def build_diagram(diagram: Diagram) -> BuiltDiagram:
 
 
 def _collect_aliases(diagram: Diagram, prefix: str, slot_of: dict, aliases: dict) -> None:
-    for name, src in diagram._exported_outputs.items():
+    for name, src in diagram.exported_outputs().items():
         block, port = _resolve_output(src, prefix)
         aliases[prefix + name] = slot_of[(block, port)]
     for block in diagram.blocks.values():

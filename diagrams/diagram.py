@@ -240,6 +240,27 @@ class Diagram:
         return port
 
     # -- inspection -----------------------------------------------------------
+    # -- what the builder reads ------------------------------------------------
+    def input_source(self, port: Port) -> tuple[str, Any] | None:
+        """What drives the input ``port`` of one of this diagram's blocks:
+        ``("wire", output port)``, ``("export", exported input name)``,
+        ``("fixed", value)`` or ``None`` (unconnected; its default, if any, applies)."""
+        if port in self._driver:
+            return ("wire", self._driver[port])
+        if port in self._bound_by_export:
+            return ("export", self._bound_by_export[port])
+        if port in self._fixed:
+            return ("fixed", self._fixed[port])
+        return None
+
+    def exported_outputs(self) -> dict[str, Port]:
+        """Exported output name -> the internal output port it shows."""
+        return dict(self._exported_outputs)
+
+    def exported_input_targets(self, name: str) -> list[Port]:
+        """The internal inputs the exported input ``name`` drives."""
+        return list(self._exported_inputs[name])
+
     @property
     def connections(self) -> list[tuple[str, str]]:
         """Every wire as ``("block.output", "block.input")``."""

@@ -3,15 +3,15 @@
 ``simulate`` validates its arguments, builds the engine (or the compiled
 diagram) and the log, then hands over to one of the runners here:
 
-* :func:`_run_rk4`: fixed-step RK4 on the numeric engine;
-* :func:`_run_rk4_compiled`: RK4 in compiled CasADi segments between
+* :func:`run_rk4`: fixed-step RK4 on the numeric engine;
+* :func:`run_rk4_compiled`: RK4 in compiled CasADi segments between
   update times (:mod:`admittance.diagrams.compiled`);
-* :func:`_run_cvodes`: CVODES segments of the compiled diagram;
-* :func:`_run_adaptive`: scipy ``solve_ivp`` between update times.
+* :func:`run_cvodes`: CVODES segments of the compiled diagram;
+* :func:`run_adaptive`: scipy ``solve_ivp`` between update times.
 
 Every runner cuts ``[t0, t1]`` at the discrete update times
 (:class:`_Schedule`), runs the due updates in Python at each cut, and logs
-into a :class:`_Log`.  The step semantics they share are documented in
+into a :class:`RunLog`.  The step semantics they share are documented in
 :mod:`admittance.diagrams.simulator`.
 """
 
@@ -28,6 +28,9 @@ from admittance.blocks.errors import SimulationError
 
 from .engine import Engine
 from .result import SimulationResult
+
+__all__ = ["ADAPTIVE_METHODS", "RunLog", "rk4_step", "run_adaptive", "run_cvodes", "run_rk4",
+           "run_rk4_compiled", "update_times"]
 
 
 def rk4_step(f: Any, t: Any, x: Any, h: Any, k1: Any = None) -> Any:
@@ -52,7 +55,7 @@ def rk4_step(f: Any, t: Any, x: Any, h: Any, k1: Any = None) -> Any:
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def _event_times(engine: Engine, t0: float, t1: float) -> list[tuple[float, list[int]]]:
+def update_times(engine: Engine, t0: float, t1: float) -> list[tuple[float, list[int]]]:
     pairs: list[tuple[float, int]] = []
     tol = 1e-9 * max(1.0, abs(t0), abs(t1))
     for k, leaf in enumerate(engine.discrete_leaves):
@@ -77,7 +80,7 @@ def _event_times(engine: Engine, t0: float, t1: float) -> list[tuple[float, list
     return merged
 
 
-class _Log:
+class RunLog:
     """Rows of signal references; stacked into arrays once, at the end."""
 
     def __init__(self, engine: Engine):
@@ -181,7 +184,7 @@ class _Watch:
 
     EVERY = 256
 
-    def __init__(self, engine: Engine, log: _Log):
+    def __init__(self, engine: Engine, log: RunLog):
         self.engine = engine
         self.log = log
         self.t: list[float] = []
@@ -247,7 +250,7 @@ class _Schedule:
         bounds = sorted({t0, t1, *[t for t in self.due if t0 < t < t1]})
         self.intervals = list(itertools.pairwise(bounds))
 
-    def update(self, engine: Engine, log: _Log, t: float, x: np.ndarray) -> np.ndarray:
+    def update(self, engine: Engine, log: RunLog, t: float, x: np.ndarray) -> np.ndarray:
         """Run the updates due at ``t`` (reading the outputs just before); the new ``x``."""
         due = self.due.get(t)
         if not due:
@@ -259,7 +262,7 @@ class _Schedule:
         return x
 
 
-def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
+def run_rk4(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
              events: list, dt: float, log_every: int) -> int:
     """Fixed-step RK4 on the numeric engine; steps land on every update time."""
     rhs = engine.rhs
@@ -292,7 +295,7 @@ def _run_rk4(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
     return 4 * step + 1
 
 
-def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
+def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
                       events: list, dt: float, log_every: int, compiled: Any) -> int:
     """RK4 in compiled segments between update times; updates run in Python."""
     sched = _Schedule(events, t0, t1)
@@ -305,7 +308,7 @@ def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: f
         times, states, ys, x_new = compiled.run_segment(x, ta, h, n)
         if not (np.isfinite(x_new).all() and np.isfinite(ys).all()):
             # rerun the segment numerically: its checks name the block and port
-            _run_rk4(engine, log, x, ta, tb, [], dt, log_every)
+            run_rk4(engine, log, x, ta, tb, [], dt, log_every)
             raise SimulationError(f"the compiled backend produced a non-finite value between "
                                   f"t = {ta:.9g} and {tb:.9g} s that the numeric backend "
                                   "does not reproduce", time=ta)
@@ -321,7 +324,7 @@ def _run_rk4_compiled(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: f
     return nfev + 1
 
 
-def _run_cvodes(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
+def run_cvodes(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
                 events: list, rtol: float, atol: float, log_dt: float | None,
                 compiled: Any) -> int:
     """CVODES (BDF with the exact Jacobian) between update times; updates in Python."""
@@ -350,7 +353,7 @@ def _run_cvodes(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
     return 0
 
 
-def _locate_cvodes_failure(engine: Engine, log: _Log, compiled: Any, x: np.ndarray,
+def _locate_cvodes_failure(engine: Engine, log: RunLog, compiled: Any, x: np.ndarray,
                            t_eval: np.ndarray, rtol: float, atol: float, failure: str) -> None:
     """Re-run a failed CVODES segment one log interval at a time, keeping every good row,
     then search the failed interval with checked steps to name the block."""
@@ -371,11 +374,11 @@ def _locate_cvodes_failure(engine: Engine, log: _Log, compiled: Any, x: np.ndarr
         x = x_new
 
 
-def _last(log: _Log) -> tuple[list | None, float | None]:
+def _last(log: RunLog) -> tuple[list | None, float | None]:
     return (log.rows[-1], log.t[-1]) if log.rows else (None, None)
 
 
-def _diagnose_rk4(engine: Engine, log: _Log, watch: _Watch | None, t: float,
+def _diagnose_rk4(engine: Engine, log: RunLog, watch: _Watch | None, t: float,
                   x: np.ndarray, h: float, x_new: np.ndarray) -> None:
     if watch is not None:
         watch.check()  # a non-finite output before this step is the first symptom
@@ -404,7 +407,7 @@ def _raise_state(engine: Engine, t: float, x_good: np.ndarray, x_bad: np.ndarray
 ADAPTIVE_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
 
-def _run_adaptive(engine: Engine, log: _Log, x: np.ndarray, t0: float, t1: float,
+def run_adaptive(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
                   events: list, method: str, rtol: float, atol: float, max_step: float,
                   log_dt: float | None) -> int:
     """scipy's integrators between update times, stepped here (as ``solve_ivp`` does) so
@@ -468,7 +471,7 @@ def _trial_span(solver: Any, tb: float) -> float:
     return min(tb - solver.t, 2.0 * h)
 
 
-def _adaptive_failed(engine: Engine, log: _Log, watch: _Watch, method: str, ta: float,
+def _adaptive_failed(engine: Engine, log: RunLog, watch: _Watch, method: str, ta: float,
                      tb: float, solver: Any, message: str | None) -> None:
     """The solver gave up or went non-finite after its last accepted step: find out why."""
     watch.check()

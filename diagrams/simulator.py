@@ -88,7 +88,7 @@ from .compiled import BackendWarning
 from .diagram import Diagram
 from .engine import Engine
 from .result import SimulationResult
-from .runners import _event_times, _Log
+from .runners import RunLog, update_times
 from .solvers import CVODES, RK4, Backend, Compiled, Solver, positive_option, resolve
 
 __all__ = ["simulate"]
@@ -234,8 +234,8 @@ def simulate(
     if isinstance(solver, CVODES) and engine.nx == 0:
         raise ValueError(f"diagram '{built.name}' has no continuous state: there is nothing "
                          "for CVODES to integrate; use solver='rk4'")
-    events = _event_times(engine, t_start, t_final)
-    log = _Log(engine)
+    events = update_times(engine, t_start, t_final)
+    log = RunLog(engine)
     meta: dict[str, Any] = {
         "diagram": built.name, "t_start": t_start, "t_final": t_final,
         "version": __version__, "blocks": [leaf.name for leaf in built.leaves],

@@ -27,7 +27,7 @@ import numbers
 from dataclasses import dataclass
 from typing import Any
 
-from .runners import ADAPTIVE_METHODS, _run_adaptive, _run_cvodes, _run_rk4, _run_rk4_compiled
+from .runners import ADAPTIVE_METHODS, run_adaptive, run_cvodes, run_rk4, run_rk4_compiled
 
 __all__ = ["CVODES", "RK4", "Adaptive", "Backend", "Compiled", "Numeric", "Solver", "resolve"]
 
@@ -69,9 +69,9 @@ class RK4(Solver):
 
     def run(self, engine, log, x, t0, t1, events, *, log_every, log_dt, compiled):
         if compiled is not None:
-            return _run_rk4_compiled(engine, log, x, t0, t1, events, self.dt, log_every,
+            return run_rk4_compiled(engine, log, x, t0, t1, events, self.dt, log_every,
                                      compiled)
-        return _run_rk4(engine, log, x, t0, t1, events, self.dt, log_every)
+        return run_rk4(engine, log, x, t0, t1, events, self.dt, log_every)
 
     def meta(self) -> dict[str, Any]:
         return {"solver": "rk4", "dt": self.dt}
@@ -99,7 +99,7 @@ class Adaptive(Solver):
                                                        allow_inf=True))
 
     def run(self, engine, log, x, t0, t1, events, *, log_every, log_dt, compiled):
-        return _run_adaptive(engine, log, x, t0, t1, events, self.method, self.rtol,
+        return run_adaptive(engine, log, x, t0, t1, events, self.method, self.rtol,
                              self.atol, self.max_step, log_dt)
 
     def meta(self) -> dict[str, Any]:
@@ -121,7 +121,7 @@ class CVODES(Solver):
         object.__setattr__(self, "atol", positive_option("CVODES", "atol", self.atol))
 
     def run(self, engine, log, x, t0, t1, events, *, log_every, log_dt, compiled):
-        return _run_cvodes(engine, log, x, t0, t1, events, self.rtol, self.atol, log_dt,
+        return run_cvodes(engine, log, x, t0, t1, events, self.rtol, self.atol, log_dt,
                            compiled)
 
     def meta(self) -> dict[str, Any]:
