@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .block import Continuous
@@ -141,16 +140,11 @@ class Robot(Continuous):
     def output(self, t, x, u, p, xp):
         n = self._n
         q, qd = x[:n], x[n:]
-        m = p.model
-        if xp is np:
-            return q, qd, m.M(q) @ qd, m.kappa(q), m.J(q) @ qd
-        f = m.functions
-        return q, qd, f["M"](q) @ qd, f["kappa"](q), f["J"](q) @ qd
+        m = p.model.on(xp)
+        return q, qd, m.M(q) @ qd, m.kappa(q), m.J(q) @ qd
 
     def derivative(self, t, x, u, p, xp):
         n = self._n
         q, qd = x[:n], x[n:]
         tau, tau_ext = u
-        if xp is np:
-            return np.concatenate((qd, p.model.qdd(q, qd, tau, tau_ext)))
-        return ca.vertcat(qd, p.model.functions["forward_dynamics"](q, qd, tau, tau_ext))
+        return xp.concatenate((qd, p.model.on(xp).qdd(q, qd, tau, tau_ext)))

@@ -24,8 +24,10 @@ Every quantity is available three ways on an :class:`ArmModel`:
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -163,26 +165,39 @@ class _Evaluator:
     """Call a casadi Function on preallocated numpy buffers.
 
     A plain ``fn(np_array)`` call spends ~50 us converting arguments through
-    SWIG; ``Function.buffer`` evaluates in place in ~2 us.  The buffers are
-    shared, so one evaluator is not re-entrant (not thread-safe).
+    SWIG; ``Function.buffer`` evaluates in place in ~2 us.  Each thread gets
+    its own buffers (made on its first call), so one model may serve
+    simulations running in several threads.
     """
 
     def __init__(self, fn: ca.Function, matrix: bool = False) -> None:
-        self._args = [np.zeros(fn.size1_in(i)) for i in range(fn.n_in())]
+        self._fn = fn
+        self._matrix = matrix
+        self._local = threading.local()
+
+    def _buffers(self) -> tuple[list[np.ndarray], np.ndarray, Any]:
+        fn = self._fn
+        args = [np.zeros(fn.size1_in(i)) for i in range(fn.n_in())]
         rows, cols = fn.size_out(0)
         # Vectors come back 1-D; matrices (also n x 1 ones, e.g. M of a
         # one-link arm) 2-D, column-major as casadi writes them.
-        self._out = np.zeros((rows, cols), order="F") if matrix else np.zeros(rows)
-        self._buf, self._eval = fn.buffer()
-        for i, arg in enumerate(self._args):
-            self._buf.set_arg(i, memoryview(arg))
-        self._buf.set_res(0, memoryview(self._out.reshape(-1, order="F")))
+        out = np.zeros((rows, cols), order="F") if self._matrix else np.zeros(rows)
+        buf, evaluate = fn.buffer()
+        for i, arg in enumerate(args):
+            buf.set_arg(i, memoryview(arg))
+        buf.set_res(0, memoryview(out.reshape(-1, order="F")))
+        self._local.state = state = (args, out, evaluate, buf)
+        return state
 
     def __call__(self, *args: np.ndarray) -> np.ndarray:
-        for buf, arg in zip(self._args, args):
+        try:
+            bufs, out, evaluate, _ = self._local.state
+        except AttributeError:  # this thread's first call
+            bufs, out, evaluate, _ = self._buffers()
+        for buf, arg in zip(bufs, args):
             buf[:] = arg
-        self._eval()
-        return self._out.copy(order="C")
+        evaluate()
+        return out.copy(order="C")
 
 
 class ArmModel:
@@ -294,6 +309,7 @@ class ArmModel:
         }
         self.functions: dict[str, ca.Function] = {}
         self._fast: dict[str, _Evaluator] = {}
+        self._symbolic: _SymbolicArm | None = None
         for name, expr in self.expressions.items():
             args = inputs.get(name, ("q", "qd"))
             # Dense outputs so the numeric buffers below have a fixed column-major layout.
@@ -304,6 +320,32 @@ class ArmModel:
 
     def __repr__(self) -> str:
         return f"ArmModel(n={self.n}, params={self.params!r})"
+
+    def on(self, xp: Any) -> Any:
+        """The model's methods for the array namespace ``xp`` a block computes with.
+
+        With :mod:`numpy` it is the model itself (fast buffered evaluation,
+        numpy arrays); with CasADi's namespace (the compiled backend's
+        tracing) an object with the same methods (``M``, ``C``, ``G``,
+        ``kappa``, ``kappa_pose``, ``J``, ``J_pose``, ``Jdot_qd``, ``qdd``)
+        that calls :attr:`functions` on symbols.  So a block writes each law
+        once: ``m = p.model.on(xp); m.M(q) @ qd``.
+
+        Examples
+        --------
+        >>> import casadi as ca
+        >>> from admittance.blocks.namespaces import casadi_xp
+        >>> model = ArmModel(ArmParameters.table1())
+        >>> model.on(np) is model
+        True
+        >>> model.on(casadi_xp).M(ca.SX.sym("q", 2)).shape
+        (2, 2)
+        """
+        if xp is np:
+            return self
+        if self._symbolic is None:
+            self._symbolic = _SymbolicArm(self.functions)
+        return self._symbolic
 
     # -- numpy wrappers -------------------------------------------------------------
 
@@ -377,6 +419,17 @@ class ArmModel:
     def energy(self, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray) -> float:
         """Total mechanical energy ``T + V`` [J]."""
         return float(self._fast["energy"](self._vec("q", q), self._vec("qd", qd))[0])
+
+
+class _SymbolicArm:
+    """:meth:`ArmModel.on` for a namespace other than numpy: the CasADi functions."""
+
+    def __init__(self, functions: dict[str, ca.Function]):
+        f = functions
+        self.M, self.C, self.G = f["M"], f["C"], f["G"]
+        self.kappa, self.kappa_pose = f["kappa"], f["kappa_pose"]
+        self.J, self.J_pose, self.Jdot_qd = f["J"], f["J_pose"], f["Jdot_qd"]
+        self.qdd = self.forward_dynamics = f["forward_dynamics"]
 
 
 def generate_arm_model(params: ArmParameters) -> ArmModel:

@@ -66,3 +66,28 @@ def test_threads_simulating_one_compiled_diagram_get_their_own_results(solver):
     assert not np.allclose(alone[0.5]["plant.y"], alone[8.0]["plant.y"])
     # one trace for all of them
     assert len(built.compiled_cache) == 1
+
+
+def test_one_arm_model_evaluates_in_several_threads():
+    from admittance.blocks import ArmModel, ArmParameters
+
+    model = ArmModel(ArmParameters.table1())
+    poses = [np.array([0.1 * k, -0.2 * k]) for k in range(6)]
+    expected = [model.M(q) for q in poses]
+    bad: list[int] = []
+    start = threading.Barrier(len(poses))
+
+    def run(k: int) -> None:
+        start.wait()
+        for _ in range(3000):
+            if not np.array_equal(model.M(poses[k]), expected[k]):
+                bad.append(k)
+                return
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(len(poses))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert not bad
+    assert not np.allclose(expected[1], expected[5])  # the poses differ: it can fail

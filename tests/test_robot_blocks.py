@@ -17,8 +17,6 @@ Tolerances
 
 from __future__ import annotations
 
-import types
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -34,14 +32,15 @@ from admittance.blocks import (
     evaluate_block,
 )
 from admittance.blocks.evaluate import block_parameters
+from admittance.blocks.namespaces import casadi_xp
 from admittance.diagrams import Diagram, simulate
 
 EPS = np.finfo(float).eps
 H_FD = 1e-5
 FD_TOL = 1e-8
 
-# A minimal CasADi "array namespace": what a compiled backend would hand the blocks.
-CASADI_XP = types.SimpleNamespace(where=lambda c, a, b: ca.if_else(c, a, b), exp=ca.exp)
+# The CasADi array namespace: what the compiled backend hands the blocks.
+CASADI_XP = casadi_xp
 
 
 @pytest.fixture(scope="module")
