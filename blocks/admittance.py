@@ -31,10 +31,19 @@ import casadi as ca
 import numpy as np
 
 from .block import Continuous
-from .errors import BlockError, as_block_error
-from .validation import finite_parameter, policy_gain
+from .errors import BlockError
+from .validation import (
+    finite_parameter,
+    policy_gain,
+    positive_definite,
+    positive_integer,
+    positive_scalar,
+)
 
 __all__ = ["Admittance", "PolicyAdmittance"]
+
+#: Largest filter bandwidth [rad/s] whose square is a finite float.
+_MAX_RATE = float(np.sqrt(np.finfo(float).max))
 
 
 def _square(value: Any, n: int | None, what: str, block: str) -> np.ndarray:
@@ -54,7 +63,7 @@ def _square(value: Any, n: int | None, what: str, block: str) -> np.ndarray:
 def _joints(values: dict[str, Any], n: int | None, block: str) -> int:
     sizes = {what: np.shape(v)[0] for what, v in values.items() if np.ndim(v) > 0}
     if n is not None:
-        sizes["n"] = int(n)
+        sizes["n"] = positive_integer(n, "n", block, reason="the number of joints")
     if len(set(sizes.values())) > 1:
         text = ", ".join(f"{k} -> {v}" for k, v in sizes.items())
         raise BlockError(f"the parameters imply different numbers of joints ({text})",
@@ -127,7 +136,10 @@ class Admittance(_DeviationModel):
         ``M_d`` [kg m^2], ``C_d`` [N m s/rad], ``G_d`` [N m/rad]: scalars
         (times ``I``), vectors of ``n`` (diagonal) or ``n x n`` matrices.
         ``M_d`` must be invertible and the model stable (every eigenvalue of
-        ``[[0, I], [-M_d^-1 G_d, -M_d^-1 C_d]]`` in the open left half plane).
+        ``[[0, I], [-M_d^-1 G_d, -M_d^-1 C_d]]`` in the open left half plane)
+        and passive (``M_d`` symmetric positive definite, ``C_d`` with a
+        positive semidefinite symmetric part, ``G_d`` symmetric positive
+        semidefinite).
     n : int, optional
         Number of joints; by default implied by the parameters' shapes, or 2.
     initial : array_like, optional
@@ -148,8 +160,12 @@ class Admittance(_DeviationModel):
     Raises
     ------
     BlockError
-        Shapes that are not a scalar, ``(n,)`` or ``(n, n)``, a singular
-        ``M_d``, or an unstable model.
+        Shapes that are not a scalar, ``(n,)`` or ``(n, n)``, non-finite
+        entries, a singular ``M_d``, an unstable model, or an active one: ``M_d``
+        must be symmetric positive definite, ``G_d`` symmetric positive
+        semidefinite and ``C_d``'s symmetric part positive semidefinite (the
+        same rates with every coefficient negated are stable but push into the
+        environment).
 
     Examples
     --------
@@ -176,7 +192,7 @@ class Admittance(_DeviationModel):
         n = _joints({"mass": mass, "damping": damping, "stiffness": stiffness}, n, block)
         self._ports(n)
         if initial is not None:
-            self.declare_state(2 * n, initial)
+            self.declare_state(2 * n, finite_parameter(initial, "initial", block))
         for what, value in (("mass", mass), ("damping", damping), ("stiffness", stiffness)):
             self.add_parameter(what, _square(value, n, what, block))
         self._check_model(self.params["mass"], self.params["damping"],
@@ -212,26 +228,48 @@ class Admittance(_DeviationModel):
         >>> adm.params["mass"].tolist(), adm.params["damping"].tolist()
         ([[0.02, 0.0], [0.0, 0.02]], [[0.4, 0.0], [0.0, 0.4]])
         """
-        w = float(bandwidth)
-        if not (np.isfinite(w) and w > 0):
-            raise BlockError(f"parameter 'bandwidth' must be positive and finite [rad/s], got "
-                             f"{bandwidth!r}", block=name or cls.__name__.lower())
-        G = np.asarray(stiffness, dtype=float)
-        return cls(G / w**2, 2.0 * G / w, G, n=n, name=name)
+        block = name or cls.__name__.lower()
+        w = positive_scalar(bandwidth, "bandwidth", block, unit="rad/s")
+        G = finite_parameter(stiffness, "stiffness", block, "a real scalar, vector or matrix")
+        with np.errstate(all="ignore"):  # a huge w: M_d = 0, refused below with w named
+            M, C = G / w / w, 2.0 * G / w
+        try:
+            return cls(M, C, G, n=n, name=name)
+        except BlockError as exc:
+            inner = str(exc).removeprefix(f"block '{exc.block}': ")
+            raise BlockError(f"stiffness_only with parameter 'stiffness' = {G.tolist()} and "
+                             f"parameter 'bandwidth' = {w:g} rad/s (M_d = G_d / w^2 = "
+                             f"{M.tolist()}, C_d = 2 G_d / w): {inner}", block=exc.block) from None
 
     def _check_model(self, M: np.ndarray, C: np.ndarray, G: np.ndarray) -> None:
-        n = M.shape[0]
+        """Invertible ``M_d``, a stable model, and passive coefficients (in that order)."""
+        n, block = M.shape[0], self.name
         if np.linalg.cond(M) > 1e12:
             raise BlockError(f"parameter 'mass' must be invertible, got {M.tolist()}",
-                             block=self.name)
-        companion = np.block([[np.zeros((n, n)), np.eye(n)],
-                              [-np.linalg.solve(M, G), -np.linalg.solve(M, C)]])
+                             block=block)
+        with np.errstate(all="ignore"):
+            companion = np.block([[np.zeros((n, n)), np.eye(n)],
+                                  [-np.linalg.solve(M, G), -np.linalg.solve(M, C)]])
+        if not np.all(np.isfinite(companion)):
+            raise BlockError(f"M_d^-1 G_d and M_d^-1 C_d overflow (parameter 'mass' = "
+                             f"{M.tolist()}, 'damping' = {C.tolist()}, 'stiffness' = "
+                             f"{G.tolist()}): the model's rates must be finite floats",
+                             block=block)
         growth = float(np.max(np.linalg.eigvals(companion).real))
         if growth >= 0:
             raise BlockError(f"the admittance model is not stable: an eigenvalue of "
                              f"[[0, I], [-M_d^-1 G_d, -M_d^-1 C_d]] has real part "
-                             f"{growth:.6g} >= 0 (use positive definite M_d, C_d, G_d)",
-                             block=self.name)
+                             f"{growth:.6g} >= 0 (M_d, C_d, G_d are the parameters 'mass', "
+                             f"'damping', 'stiffness': use positive definite ones)",
+                             block=block)
+        # the same rates with every coefficient negated are stable too, but push into the
+        # environment: a virtual inertia, damper and spring are passive
+        positive_definite(M, n, "mass", block, reason="M_d, a virtual inertia")
+        positive_definite(C, n, "damping", block, semidefinite=True, symmetric=False,
+                          floor=1.0, reason="C_d, a virtual damper dissipates")
+        positive_definite(G, n, "stiffness", block, semidefinite=True, floor=1.0,
+                          reason="G_d, a virtual spring: pressing on the environment makes "
+                                 "q_r yield")
 
     def check_parameter(self, name: str, value: Any) -> Any:
         """Overrides of ``mass``, ``damping``, ``stiffness`` follow the constructor's rules
@@ -333,21 +371,18 @@ class PolicyAdmittance(_DeviationModel):
                  name: str | None = None):
         super().__init__(name)
         block = self.name
-        with as_block_error(block):
-            K0 = policy_gain(K0)
+        K0 = policy_gain(K0, block=block)
         n = K0.shape[0]
         if np.linalg.cond(K0[:, :n]) > 1e12:
             raise BlockError(f"parameter 'K0': its first block K1 = {K0[:, :n].tolist()} must "
                              "be invertible (the reference is K1^-1 (...))", block=block)
-        q0 = np.broadcast_to(np.asarray(q0, dtype=float), (n,)).copy() \
-            if np.size(q0) in (1, n) else None
-        if q0 is None or not np.all(np.isfinite(q0)):
-            raise BlockError(f"parameter 'q0' must be a finite scalar or ({n},) vector",
-                             block=block)
-        w = float(bandwidth)
-        if not (np.isfinite(w) and w > 0):
-            raise BlockError(f"parameter 'bandwidth' must be positive and finite [rad/s], got "
-                             f"{bandwidth!r}", block=block)
+        q0 = finite_parameter(q0, "q0", block, "a real scalar or vector")
+        if q0.ndim > 1 or q0.size not in (1, n):
+            raise BlockError(f"parameter 'q0' must be a finite scalar or ({n},) vector, got "
+                             f"shape {q0.shape}", block=block)
+        q0 = np.broadcast_to(q0.reshape(-1), (n,)).copy()
+        w = positive_scalar(bandwidth, "bandwidth", block, unit="rad/s", high=_MAX_RATE,
+                            reason="w^2 enters the filter and must be a finite float")
         self._ports(n)
         self.add_input("K", (n, 2 * n), default=K0,
                        description="policy gain u = -K xi (e.g. from ADPLearner.K)")

@@ -8,9 +8,9 @@ import casadi as ca
 import numpy as np
 
 from .block import Function
-from .errors import BlockError
 from .robot import check_model
 from .robot_model import ArmModel
+from .validation import positive_vector
 
 __all__ = ["ComputedTorque"]
 
@@ -78,16 +78,7 @@ class ComputedTorque(Function):
             if name == "model":
                 return check_model(value, self.name)
             return super().check_parameter(name, value)
-        n = self._n
-        try:
-            arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
-        except (TypeError, ValueError):
-            raise BlockError(f"parameter '{name}' must be a scalar or {n} per-joint values, "
-                             f"got {value!r}", block=self.name) from None
-        if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-            raise BlockError(f"parameter '{name}' = {value!r} is not allowed: every entry "
-                             "must be finite and > 0", block=self.name)
-        return arr
+        return positive_vector(value, self._n, name, self.name)
 
     def output(self, t, u, p, xp):
         q, qd, q_r, qd_r, qdd_r, tau_hat = u

@@ -25,7 +25,13 @@ from .block import Function
 from .errors import BlockError
 from .robot import check_model, joint_vector
 from .robot_model import ArmModel
-from .validation import finite_parameter
+from .validation import (
+    finite_parameter,
+    finite_scalar,
+    nonnegative_scalar,
+    positive_definite,
+    positive_integer,
+)
 
 __all__ = ["CartesianWall", "JointDampingStiffness", "JointMassDampingStiffness"]
 
@@ -42,10 +48,7 @@ def _infer_joints(values: dict[str, Any], n: int | None, block: str, n_from: str
             raise BlockError(f"parameter '{what}' has shape {shape}: give a scalar, a vector "
                              "of n (a diagonal) or an n x n matrix", block=block)
     if n is not None:
-        if not isinstance(n, (int, np.integer)) or n < 1:
-            raise BlockError(f"parameter 'n' must be a positive integer, got {n!r}",
-                             block=block)
-        found = {n_from: int(n), **found}
+        found = {n_from: positive_integer(n, "n", block), **found}
     sizes = set(found.values())
     if len(sizes) > 1:
         text = ", ".join(f"{k} -> {v}" for k, v in found.items())
@@ -73,30 +76,14 @@ def _coefficient(value: Any, n: int, what: str, block: str, *, symmetric: bool) 
     if arr.shape != (n, n):
         raise BlockError(f"parameter '{what}' has shape {arr.shape}, expected a scalar, ({n},) "
                          f"or ({n}, {n})", block=block)
-    scale = max(1.0, float(np.max(np.abs(arr))))
-    if symmetric and np.max(np.abs(arr - arr.T)) > 1e-12 * scale:
-        raise BlockError(f"parameter '{what}' must be a symmetric matrix, got {arr.tolist()}",
-                         block=block)
-    lowest = float(np.linalg.eigvalsh(0.5 * (arr + arr.T))[0])
-    if lowest < -1e-12 * scale:
-        raise BlockError(f"parameter '{what}' must be positive semidefinite (a passive "
-                         f"environment); the smallest eigenvalue of its symmetric part is "
-                         f"{lowest:.6g}", block=block)
-    return arr
+    return positive_definite(arr, n, what, block, semidefinite=True, symmetric=symmetric,
+                             floor=1.0, reason="a passive environment")
 
 
 def _scalar(value: Any, what: str, block: str, *, nonnegative: bool) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise BlockError(f"parameter '{what}' must be a real number, got {value!r}",
-                         block=block) from None
-    if not np.isfinite(out):
-        raise BlockError(f"parameter '{what}' must be finite, got {out!r}", block=block)
-    if nonnegative and out < 0:
-        raise BlockError(f"parameter '{what}' must be >= 0 (a passive environment), got "
-                         f"{out!r}", block=block)
-    return out
+    if nonnegative:
+        return nonnegative_scalar(value, what, block, reason="a passive environment")
+    return finite_scalar(value, what, block)
 
 
 class _PassiveCoefficients:

@@ -8,9 +8,11 @@ import numpy as np
 
 from .block import Function
 from .errors import BlockError
-from .validation import finite_parameter
+from .validation import finite_parameter, nonnegative_scalar, positive_integer
 
 __all__ = ["ExplorationNoise"]
+
+_AMPLITUDE = "a size; a sign or a shift goes in the phases"
 
 
 class ExplorationNoise(Function):
@@ -61,8 +63,10 @@ class ExplorationNoise(Function):
     ------
     BlockError
         A non-positive ``n`` or ``terms``, negative or non-finite
-        frequencies, amplitudes of another length than the frequencies, or
-        phases that do not broadcast to ``(n, terms)``.
+        frequencies or amplitudes (an amplitude is a size: ``-a sin(w t)`` is
+        ``a sin(w t + pi)``, give the phase), no terms, amplitudes of another
+        length than the frequencies, or phases that do not broadcast to
+        ``(n, terms)``.
 
     Examples
     --------
@@ -87,16 +91,11 @@ class ExplorationNoise(Function):
                  name: str | None = None):
         super().__init__(name)
         block = self.name
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise BlockError(f"parameter 'n' must be a positive integer, got {n!r}",
-                             block=block)
+        n = positive_integer(n, "n", block, reason="the number of channels")
         if frequencies is None and amplitudes is None:
-            if isinstance(terms, bool) or not isinstance(terms, (int, np.integer)) \
-                    or terms < 1:
-                raise BlockError(f"parameter 'terms' must be a positive integer, got "
-                                 f"{terms!r}", block=block)
+            terms = positive_integer(terms, "terms", block, reason="the number of sines")
         if frequencies is None:
-            count = int(terms) if amplitudes is None else np.size(amplitudes)
+            count = terms if amplitudes is None else np.size(amplitudes)
             freq = np.arange(1.0, count + 1.0)
         else:
             freq = finite_parameter(frequencies, "frequencies", block).reshape(-1)
@@ -104,22 +103,25 @@ class ExplorationNoise(Function):
                 raise BlockError(f"parameter 'frequencies' must be a non-empty vector of "
                                  f"frequencies >= 0 [rad/s], got {freq}", block=block)
         if amplitudes is None:
-            amp = (float(finite_parameter(amplitude, "amplitude", block))
-                   / np.arange(1.0, freq.size + 1))
+            amp = nonnegative_scalar(amplitude, "amplitude", block, reason=_AMPLITUDE) \
+                / np.arange(1.0, freq.size + 1)
         else:
             amp = finite_parameter(amplitudes, "amplitudes", block).reshape(-1)
+            if amp.size == 0 or np.any(amp < 0):
+                raise BlockError(f"parameter 'amplitudes' must be a non-empty vector of "
+                                 f"amplitudes >= 0 ({_AMPLITUDE}), got {amp}", block=block)
             if amp.size != freq.size:
                 raise BlockError(f"parameter 'amplitudes' has {amp.size} entries but there "
                                  f"are {freq.size} frequencies", block=block)
         ph = finite_parameter(phases, "phases", block)
         try:
-            ph = np.broadcast_to(ph, (int(n), freq.size)).copy()
+            ph = np.broadcast_to(ph, (n, freq.size)).copy()
         except ValueError:
             raise BlockError(f"parameter 'phases' has shape {ph.shape}; give a scalar, "
                              f"({freq.size},) or ({n}, {freq.size})", block=block) from None
         self.add_input("stop", (), default=0.0,
                        description="1 switches the noise off (e.g. ADPLearner.learned)")
-        self.add_output("phi", int(n), unit="N m", description="exploration noise")
+        self.add_output("phi", n, unit="N m", description="exploration noise")
         self.add_parameter("frequencies", freq)
         self.add_parameter("amplitudes", amp)
         self.add_parameter("phases", ph)

@@ -7,8 +7,9 @@ from typing import Any
 import numpy as np
 
 from .block import Function
-from .errors import BlockError
-from .robot_model import ArmModel, ArmParameters
+from .robot import check_model
+from .robot_model import ArmModel
+from .validation import positive_vector
 
 __all__ = ["PDGravity"]
 
@@ -26,7 +27,7 @@ class PDGravity(Function):
     model
         The nominal :class:`~admittance.blocks.ArmModel` (default: Table I arm).
     kp, kd
-        Gains, scalars or per-joint vectors (positive).
+        Gains, scalars or per-joint vectors, every entry finite and ``> 0``.
     name
         Block name.
 
@@ -49,16 +50,10 @@ class PDGravity(Function):
     def __init__(self, model: ArmModel | None = None, kp: Any = 100.0, kd: Any = 20.0, *,
                  name: str | None = None):
         super().__init__(name)
-        model = ArmModel(ArmParameters.table1()) if model is None else model
+        model = check_model(model, self.name)
         n = model.n
-        gains = {}
-        for label, value in (("kp", kp), ("kd", kd)):
-            arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() \
-                if np.ndim(value) <= 1 and np.size(value) in (1, n) else None
-            if arr is None or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-                raise BlockError(f"parameter '{label}' must be positive, a scalar or one value "
-                                 f"per joint ({n}), got {value!r}", block=self.name)
-            gains[label] = arr
+        gains = {label: positive_vector(value, n, label, self.name)
+                 for label, value in (("kp", kp), ("kd", kd))}
         for port, unit in (("q_d", "rad"), ("qd_d", "rad/s"), ("q", "rad"), ("qd", "rad/s")):
             self.add_input(port, n, unit=unit)
         self.add_input("tau_ff", n, unit="N m", default=np.zeros(n),

@@ -14,6 +14,13 @@ from .validation import finite_parameter
 __all__ = ["DesiredTrajectory"]
 
 
+def _as_numbers(value: Any) -> np.ndarray | None:
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        return None
+
+
 def _vector(value: Any, what: str, block: str) -> np.ndarray:
     arr = finite_parameter(value, what, block, "a real scalar or vector")
     if arr.ndim > 1:
@@ -29,8 +36,9 @@ class DesiredTrajectory(Source):
     ----------
     position, velocity, acceleration : callable
         ``f(t) -> array``: ``q_d(t)``, ``d/dt q_d`` and ``d^2/dt^2 q_d``, all of
-        the same shape.  They should be pure functions of ``t``; the block
-        does not check that they are each other's derivatives.
+        the same shape, finite real numbers (checked at ``t = 0``).  They
+        should be pure functions of ``t``; the block does not check that they
+        are each other's derivatives.
     name : str, optional
         Block name (default ``"desiredtrajectory"``).
 
@@ -74,7 +82,12 @@ class DesiredTrajectory(Source):
             if not callable(fn):
                 raise BlockError(f"parameter '{what}' must be a callable f(t), got "
                                  f"{type(fn).__name__}", block=self.name)
-            shapes[what] = np.shape(fn(0.0))
+            value = fn(0.0)
+            arr = _as_numbers(value)
+            if arr is None or not np.all(np.isfinite(arr)):
+                raise BlockError(f"parameter '{what}' must return finite real numbers; at t = 0 "
+                                 f"it returns {value!r}", block=self.name)
+            shapes[what] = arr.shape
         if len(set(shapes.values())) > 1:
             text = ", ".join(f"{k} {v}" for k, v in shapes.items())
             raise BlockError(f"position, velocity and acceleration must return arrays of one "
@@ -131,7 +144,11 @@ class DesiredTrajectory(Source):
         ``(n,)``.  The diagonal case is written with ``xp`` (traceable by a
         compiled backend); a non-diagonal ``U`` evaluates
         :func:`scipy.linalg.expm` and needs ``xp`` numpy.  The parameters are
-        ``rest``, ``amplitude`` and ``decay`` (diagonal) or ``U``.
+        ``rest``, ``amplitude`` and ``decay`` (diagonal) or ``U``.  They are
+        refused (:class:`~admittance.blocks.errors.BlockError`) when not finite,
+        when ``U`` has an eigenvalue with positive real part (or eigenvalues
+        that overflow), and when ``q_d``, ``qd_d`` or ``qdd_d`` at ``t = 0``
+        overflow (``decay^2 amplitude`` beyond the largest float).
 
         Examples
         --------
@@ -161,7 +178,13 @@ class DesiredTrajectory(Source):
                                  f"{Um.shape}", block=block)
             if not np.all(np.isfinite(Um)):
                 raise BlockError(f"parameter 'U' has non-finite entries: {Um}", block=block)
-            growth = float(np.max(np.linalg.eigvals(Um).real))
+            with np.errstate(all="ignore"):
+                eig = np.linalg.eigvals(Um)
+            if not np.all(np.isfinite(eig)):
+                raise BlockError(f"parameter 'U' has entries up to {np.max(np.abs(Um)):.3g} "
+                                 "whose eigenvalues overflow: the exosystem's rates must be "
+                                 "finite floats", block=block)
+            growth = float(np.max(eig.real))
             if growth > 1e-12 * max(1.0, float(np.max(np.abs(Um)))):
                 raise BlockError(f"parameter 'U' has an eigenvalue with real part {growth:.6g} "
                                  "> 0: the desired trajectory would grow without bound",
@@ -181,6 +204,20 @@ class DesiredTrajectory(Source):
             text = ", ".join(f"{k} {v}" for k, v in shapes.items())
             raise BlockError(f"the parameters do not broadcast to one vector shape ({text})",
                              block=block) from None
+        rates = (decay_v if U is None else -np.diag(Um)) if diagonal else None
+        with np.errstate(all="ignore"):  # q_d, qd_d and qdd_d at t = 0
+            offset = np.broadcast_to(amp_v, shape)
+            if diagonal:
+                start = (rest_v + offset, -rates * offset, rates * rates * offset)
+            else:
+                start = (rest_v + offset, Um @ offset, Um @ (Um @ offset))
+        for port, value in zip(("q_d", "qd_d", "qdd_d"), start):
+            if not np.all(np.isfinite(value)):
+                raise BlockError(f"the trajectory is not finite at t = 0: {port}(0) = "
+                                 f"{np.asarray(value).tolist()} from parameters 'rest', "
+                                 f"'amplitude' and '{'decay' if U is None else 'U'}' (q_d = rest "
+                                 "+ amplitude, qd_d = U amplitude, qdd_d = U^2 amplitude must be "
+                                 "finite floats)", block=block)
         self = cls.__new__(cls)
         Source.__init__(self, name)
         self._setup(shape)
@@ -188,7 +225,6 @@ class DesiredTrajectory(Source):
         self.add_parameter("amplitude", np.broadcast_to(amp_v, shape).copy())
         if diagonal:
             self._kind = "decay"
-            rates = decay_v if U is None else -np.diag(Um)
             self.add_parameter("decay", np.broadcast_to(rates, shape).copy())
         else:
             self._kind = "matrix"
