@@ -99,6 +99,10 @@ casadi_xp = SimpleNamespace(
     reshape=_reshape, sum=_sum, dot=lambda a, b: ca.dot(to_casadi(a), to_casadi(b)),
     matmul=lambda a, b: ca.mtimes(to_casadi(a), to_casadi(b)),
     zeros=lambda shape: to_casadi(np.zeros(shape)),
+    eye=lambda n: ca.DM.eye(int(n)),
+    kron=lambda a, b: ca.kron(to_casadi(a), to_casadi(b)),
+    outer=lambda a, b: ca.mtimes(to_casadi(a), to_casadi(b).T),
+    diag=lambda v: ca.diag(to_casadi(v)),
     linalg=SimpleNamespace(solve=lambda A, b: ca.solve(to_casadi(A), to_casadi(b))),
     pi=np.pi,
 )
