@@ -1,11 +1,17 @@
 """The per-evaluation path of the scheduler: outputs in order, then derivatives.
 
 :class:`Engine` binds a :class:`~admittance.diagrams.build.BuiltDiagram` to
-parameter values and an array namespace.  Its hot methods (:meth:`outputs`,
-:meth:`rhs`) walk precomputed tuples and a flat list of signal values; they
-build no dicts, look up no names and copy no signals.  The ``checked_*``
-methods do the same work with every value validated, for the first
-evaluation and for diagnosing a non-finite value.
+parameter values.  Its evaluation plan (:class:`Plan`) holds one tuple per
+output group and one per derivative, precomputed when the engine is made;
+the one evaluator, :meth:`Engine.walk`, runs a plan over a flat list of
+signal values and builds no dicts, looks up no names and copies no signals.
+The same walk runs the hot numeric plan (:meth:`~Engine.outputs`,
+:meth:`~Engine.rhs`), the checked plan that validates every value
+(:meth:`~Engine.checked_outputs`, :meth:`~Engine.checked_rhs`: the first
+evaluation, and diagnosis of a non-finite value) and the tracing plan on
+CasADi symbols (:meth:`~Engine.trace`, used by the compiled backend).  A
+block method that raises is named, with the time and its inputs, on every
+plan.
 """
 
 from __future__ import annotations
