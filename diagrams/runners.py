@@ -56,6 +56,9 @@ def rk4_step(f: Any, t: Any, x: Any, h: Any, k1: Any = None) -> Any:
 
 
 def update_times(engine: Engine, t0: float, t1: float) -> list[tuple[float, list[int]]]:
+    """The discrete update times in ``[t0, t1]``, each with the indices (into
+    ``engine.discrete_leaves``) of the blocks due then; times closer than
+    ``1e-9 * max(1, |t|)`` are merged."""
     pairs: list[tuple[float, int]] = []
     tol = 1e-9 * max(1.0, abs(t0), abs(t1))
     for k, leaf in enumerate(engine.discrete_leaves):
