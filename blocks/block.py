@@ -452,6 +452,17 @@ class Block:
                                  block=self.name) from None
         return arr
 
+    def jump_times(self, p: Parameters) -> tuple[float, ...]:
+        """Times at which an output of this block jumps (default: none).
+
+        A block whose output is discontinuous in time (a step, a piecewise
+        signal) returns those times, given its parameters ``p`` for the run.
+        The solvers then end a step exactly there and evaluate the block just
+        before the jump for it (the left limit), so RK4 keeps its fourth
+        order across the jump and the adaptive solvers restart there.
+        """
+        return ()
+
     def port_output(self, port: str) -> Any:
         """The block's function for output ``port`` alone (``output_<port>``), or None.
 

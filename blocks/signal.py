@@ -9,6 +9,7 @@ import numpy as np
 
 from .block import Source
 from .errors import BlockError
+from .validation import finite_parameter
 
 __all__ = ["Signal", "Sine"]
 
@@ -56,6 +57,10 @@ class Signal(Source):
         backend can trace it only if it uses operations that accept symbols.
     shape
         Output shape; by default the shape of ``function(0.0)``.
+    jumps
+        Times at which ``function`` jumps (``t > 2`` in it means a jump at 2):
+        the solvers end a step there and use the value just before it, so a
+        fixed step keeps its order (:meth:`~admittance.blocks.block.Block.jump_times`).
     unit, name
         Output unit and block name.
 
@@ -69,7 +74,7 @@ class Signal(Source):
     """
 
     def __init__(self, function: Callable[[float], Any], shape: Any = None, *,
-                 unit: str | None = None, name: str | None = None):
+                 jumps: Any = (), unit: str | None = None, name: str | None = None):
         super().__init__(name)
         if not callable(function):
             raise BlockError(f"function must be callable, got {type(function).__name__}",
@@ -78,6 +83,11 @@ class Signal(Source):
             shape = np.shape(function(0.0))
         self.add_output("y", shape, unit=unit, description="signal from a callable")
         self.add_parameter("function", function)
+        self._jumps = tuple(float(v) for v in np.ravel(finite_parameter(jumps, "jumps",
+                                                                          self.name)))
 
     def output(self, t, p, xp):
         return xp.asarray(p.function(t), dtype=float)
+
+    def jump_times(self, p):
+        return self._jumps

@@ -25,8 +25,9 @@ class Step(Source):
 
     Notes
     -----
-    A fixed-step solver sees the step at the first step boundary at or after
-    ``time``; put a sample time or event there if the exact instant matters.
+    The step time is declared as a jump (:meth:`~admittance.blocks.block.Block.jump_times`):
+    every solver ends a step exactly at ``time`` and sees ``before`` up to it,
+    so a fixed-step RK4 keeps its fourth order across the step.
 
     Examples
     --------
@@ -48,3 +49,6 @@ class Step(Source):
 
     def output(self, t, p, xp):
         return xp.where(t >= p.time, p.after, p.before)
+
+    def jump_times(self, p):
+        return (p.time,)

@@ -33,14 +33,16 @@ __all__ = ["ADAPTIVE_METHODS", "RunLog", "rk4_step", "run_adaptive", "run_cvodes
            "run_rk4_compiled", "update_times"]
 
 
-def rk4_step(f: Any, t: Any, x: Any, h: Any, k1: Any = None) -> Any:
+def rk4_step(f: Any, t: Any, x: Any, h: Any, k1: Any = None, t_end: Any = None) -> Any:
     """One classical Runge-Kutta step of ``x' = f(t, x)`` from ``(t, x)``.
 
     The one RK4 of the toolbox: the numeric runner calls it with the engine's
     right-hand side, the diagnosis with the checked one, and the compiled
     backend with CasADi symbols (it is written with ``+ - *`` only).  ``k1``,
     when given, is ``f(t, x)`` already evaluated (the runner logs the outputs
-    it leaves behind before the other stages overwrite them).
+    it leaves behind before the other stages overwrite them).  ``t_end``,
+    when given, is the time of the last stage instead of ``t + h``: a step
+    that ends where a source jumps evaluates it just before the jump.
 
     Examples
     --------
@@ -51,7 +53,7 @@ def rk4_step(f: Any, t: Any, x: Any, h: Any, k1: Any = None) -> Any:
         k1 = f(t, x)
     k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)
     k3 = f(t + 0.5 * h, x + (0.5 * h) * k2)
-    k4 = f(t + h, x + h * k3)
+    k4 = f(t + h if t_end is None else t_end, x + h * k3)
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
@@ -245,13 +247,48 @@ def _march_checked(engine: Engine, t: float, x: np.ndarray, t_end: float,
             return
 
 
-class _Schedule:
-    """The intervals between update times, and the updates due at a time."""
+def jump_times(engine: Engine, t0: float, t1: float) -> list[float]:
+    """The times in ``(t0, t1]`` where a block declares a jump of its output
+    (:meth:`~admittance.blocks.block.Block.jump_times`, with the run's parameters)."""
+    times = set()
+    for leaf in engine.built.leaves:
+        for tj in leaf.block.jump_times(engine.params[leaf.index]):
+            tj = float(tj)
+            if t0 < tj <= t1 and math.isfinite(tj):
+                times.add(tj)
+    return sorted(times)
 
-    def __init__(self, events: list[tuple[float, list[int]]], t0: float, t1: float):
+
+def left_of(t: float) -> float:
+    """A time just before ``t`` where a source that jumps at ``t`` still has its left
+    value: 16 units in the last place of ``max(|t|, 1)`` earlier."""
+    return t - 16.0 * float(np.spacing(max(abs(t), 1.0)))
+
+
+class _Schedule:
+    """The intervals between update times and declared jumps, the updates due at a
+    time, and which intervals end at a jump (there the solvers use the left limit)."""
+
+    def __init__(self, engine: Engine, events: list[tuple[float, list[int]]], t0: float,
+                 t1: float):
         self.due = dict(events)
         bounds = sorted({t0, t1, *[t for t in self.due if t0 < t < t1]})
+        jumps = jump_times(engine, t0, t1)
+        self.jumps: set[float] = set()
+        for tj in jumps:  # a jump at (or within 1e-9 of) an update time ends that interval
+            near = [b for b in bounds if abs(b - tj) <= 1e-9 * max(1.0, abs(tj))]
+            if near:
+                self.jumps.add(near[0])
+            else:
+                bounds.append(tj)
+                self.jumps.add(tj)
+        bounds.sort()
         self.intervals = list(itertools.pairwise(bounds))
+
+    def end(self, tb: float) -> float:
+        """Where the interval ending at ``tb`` is integrated to: ``tb``, or just before it
+        when a source jumps at ``tb`` (the left limit)."""
+        return left_of(tb) if tb in self.jumps else tb
 
     def update(self, engine: Engine, log: RunLog, t: float, x: np.ndarray) -> np.ndarray:
         """Run the updates due at ``t`` (reading the outputs just before); the new ``x``."""
@@ -269,13 +306,14 @@ def run_rk4(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
              events: list, dt: float, log_every: int) -> int:
     """Fixed-step RK4 on the numeric engine; steps land on every update time."""
     rhs = engine.rhs
-    sched = _Schedule(events, t0, t1)
+    sched = _Schedule(engine, events, t0, t1)
     watch = _Watch(engine, log)
     step = 0
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
         n = max(1, math.ceil((tb - ta) / dt - 1e-9))
         h = (tb - ta) / n
+        t_end = sched.end(tb)
         try:
             for i in range(n):
                 t = ta + i * h
@@ -283,7 +321,7 @@ def run_rk4(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
                 watch.push(t, x)
                 if i == 0 or step % log_every == 0:
                     log.add(t, x)
-                x_new = rk4_step(rhs, t, x, h, k1)
+                x_new = rk4_step(rhs, t, x, h, k1, t_end if i == n - 1 else None)
                 step += 1
                 if not np.isfinite(x_new).all():
                     _diagnose_rk4(engine, log, watch, t, x, h, x_new)
@@ -301,14 +339,23 @@ def run_rk4(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
 def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
                       events: list, dt: float, log_every: int, compiled: Any) -> int:
     """RK4 in compiled segments between update times; updates run in Python."""
-    sched = _Schedule(events, t0, t1)
+    sched = _Schedule(engine, events, t0, t1)
     step = 0
     nfev = 0
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
         n = max(1, math.ceil((tb - ta) / dt - 1e-9))
         h = (tb - ta) / n
-        times, states, ys, x_new = compiled.run_segment(x, ta, h, n)
+        shift = tb - sched.end(tb)
+        if shift:  # a source jumps at tb: the last step runs just before it (left limit)
+            last_start = ta + (n - 1) * h
+            parts = [compiled.run_segment(x, ta, h, n - 1)] if n > 1 else []
+            x_last = parts[0][3] if parts else x
+            _, s1, y1, x_new = compiled.run_segment(x_last, last_start - shift, h, 1)
+            parts.append((np.array([last_start]), s1, y1, x_new))
+            times, states, ys = (np.concatenate([p_[k] for p_ in parts]) for k in range(3))
+        else:
+            times, states, ys, x_new = compiled.run_segment(x, ta, h, n)
         if not (np.isfinite(x_new).all() and np.isfinite(ys).all()):
             # rerun the segment numerically: its checks name the block and port
             run_rk4(engine, log, x, ta, tb, [], dt, log_every)
@@ -331,16 +378,17 @@ def run_cvodes(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
                 events: list, rtol: float, atol: float, log_dt: float | None,
                 compiled: Any) -> int:
     """CVODES (BDF with the exact Jacobian) between update times; updates in Python."""
-    sched = _Schedule(events, t0, t1)
+    sched = _Schedule(engine, events, t0, t1)
     step = log_dt if log_dt is not None else (t1 - t0) / 1000
     grid = t0 + step * np.arange(math.floor((t1 - t0) / step + 1e-9) + 1)
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
         inside = grid[(grid > ta + 1e-12 * max(1.0, abs(ta)))
                       & (grid < tb - 1e-12 * max(1.0, abs(tb)))]
-        t_eval = np.concatenate([[ta], inside, [tb]])
+        t_int = sched.end(tb)  # just before tb when a source jumps there
+        t_eval = np.concatenate([[ta], inside, [t_int]])
         try:
-            states, ys, x_new = compiled.run_cvodes(x, ta, tb, t_eval, rtol, atol)
+            states, ys, x_new = compiled.run_cvodes(x, ta, t_int, t_eval, rtol, atol)
             failure = None
             if not (np.isfinite(states).all() and np.isfinite(ys).all()):
                 failure = "it returned non-finite values"
@@ -416,7 +464,7 @@ def run_adaptive(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: floa
     """scipy's integrators between update times, stepped here (as ``solve_ivp`` does) so
     that every accepted step is logged as it is taken and a failure keeps them."""
     solver_class = getattr(scipy.integrate, method)
-    sched = _Schedule(events, t0, t1)
+    sched = _Schedule(engine, events, t0, t1)
     watch = _Watch(engine, log)
     grid = None
     if log_dt is not None:
@@ -434,14 +482,15 @@ def run_adaptive(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: floa
         k = 0
         solver = None
         try:
-            solver = solver_class(engine.rhs, ta, x, tb, rtol=rtol, atol=atol,
+            t_int = sched.end(tb)  # just before tb when a source jumps there
+            solver = solver_class(engine.rhs, ta, x, t_int, rtol=rtol, atol=atol,
                                   max_step=max_step)
             while solver.status == "running":
                 message = solver.step()
                 if solver.status == "failed" or not np.isfinite(solver.y).all():
                     _adaptive_failed(engine, log, watch, method, ta, tb, solver, message)
                 if t_eval is None:
-                    new_t = [solver.t] if solver.t < tb else []
+                    new_t = [solver.t] if solver.t < t_int else []
                     new_y = [solver.y]
                 else:
                     stop = int(np.searchsorted(t_eval, solver.t, side="right"))

@@ -21,6 +21,17 @@ continuous state of all blocks and ``xd`` the discrete states::
         integrate x from t to t_next with xd held constant (zero-order hold)
         t = t_next
 
+Jumps
+~~~~~
+A block may declare times at which its output jumps
+(:meth:`~admittance.blocks.block.Block.jump_times`: :class:`~admittance.blocks.Step`
+does, a :class:`~admittance.blocks.Signal` given ``jumps=``).  Every solver
+treats them like update times (an interval ends there) and integrates each
+interval up to just before its end when a jump lies there, so the block is
+seen with its left limit (16 ulp before the jump; the state misses at most
+that much integration): RK4 keeps its fourth order across a step, and the
+adaptive solvers and CVODES restart with the right value.
+
 ``outputs`` evaluates the output groups in the order found when the diagram
 was built (every direct-feedthrough input before the output that needs it);
 ``dx/dt`` is then each continuous block's ``derivative`` at those values.

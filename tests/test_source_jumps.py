@@ -1,0 +1,76 @@
+"""Exact source discontinuities: a declared jump ends a step and is seen from the left.
+
+Closed form: x' = -x + s(t) with s a step of height a at t_s (off the RK4
+grid), x(0) = 0, so x = a (1 - exp(-(t - t_s))) after t_s and 0 before.
+Without the left limit RK4 at 1 ms is first order at the jump (~1e-4).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from admittance.blocks import Gain, Integrator, Signal, Step, Sum
+from admittance.diagrams import Diagram, simulate
+
+T_STEP, HEIGHT = 0.50037, 2.5
+
+
+def lag(source) -> Diagram:
+    d = Diagram("lag")
+    x, k, s = Integrator(name="x"), Gain(-1.0, name="k"), Sum("++", name="s")
+    d.add(source, x, k, s)
+    d.connect(source.outputs.y, s.inputs.u0)
+    d.connect(x.outputs.y, k.inputs.u)
+    d.connect(k.outputs.y, s.inputs.u1)
+    d.connect(s.outputs.y, x.inputs.u)
+    return d
+
+
+def exact(t: np.ndarray, t_step: float = T_STEP) -> np.ndarray:
+    return np.where(t >= t_step, HEIGHT * (1 - np.exp(-(t - t_step))), 0.0)
+
+
+SOURCES = [
+    pytest.param(lambda: Step(T_STEP, after=HEIGHT, name="src"), id="Step"),
+    pytest.param(lambda: Signal(lambda t: HEIGHT * float(t >= T_STEP), (), jumps=[T_STEP],
+                                name="src"), id="Signal-with-jumps"),
+]
+
+
+@pytest.mark.parametrize("make", SOURCES)
+@pytest.mark.parametrize("options, tol", [
+    ({"dt": 1e-3}, 1e-12),
+    ({"dt": 1e-3, "backend": "compiled"}, 1e-12),
+    ({"solver": "adaptive", "rtol": 1e-11, "atol": 1e-13}, 1e-10),
+    ({"solver": "adaptive", "method": "DOP853", "rtol": 1e-12, "atol": 1e-14}, 1e-11),
+])
+def test_a_declared_jump_keeps_every_solver_exact(make, options, tol):
+    if options.get("backend") == "compiled" and make is SOURCES[1].values[0]:
+        pytest.skip("a Python comparison in the callable: not traceable")
+    res = simulate(lag(make()), 2.0, **options)
+    err = np.max(np.abs(res["x.y"] - exact(res.t)))
+    assert err < tol, err
+    # the step lands exactly on the jump; the row there shows the value after it
+    i = int(np.searchsorted(res.t, T_STEP))
+    assert res.t[i] == T_STEP and res["src.y"][i] == HEIGHT and res["src.y"][i - 1] == 0
+
+
+def test_cvodes_restarts_at_the_jump():
+    res = simulate(lag(Step(T_STEP, after=HEIGHT, name="src")), 2.0, solver="cvodes",
+                   backend="compiled", rtol=1e-11, atol=1e-13)
+    assert np.max(np.abs(res["x.y"] - exact(res.t))) < 1e-9
+
+
+def test_an_undeclared_jump_is_first_order_and_the_declared_one_is_not():
+    undeclared = Signal(lambda t: HEIGHT * float(t >= T_STEP), (), name="src")
+    declared = Signal(lambda t: HEIGHT * float(t >= T_STEP), (), jumps=[T_STEP], name="src")
+    errs = [np.max(np.abs((r := simulate(lag(src), 2.0, dt=1e-3))["x.y"] - exact(r.t)))
+            for src in (undeclared, declared)]
+    assert errs[0] > 1e-5 and errs[1] < 1e-12, errs
+
+
+def test_the_jump_follows_a_parameter_override():
+    res = simulate(lag(Step(T_STEP, after=HEIGHT, name="src")), 2.0, dt=1e-3,
+                   params={"src.time": 0.7311})
+    assert np.max(np.abs(res["x.y"] - exact(res.t, 0.7311))) < 1e-12
