@@ -50,12 +50,12 @@ import control as ct
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
-from admittance.blocks.validation import square_matrix
+from admittance.blocks.errors import NotStabilizingError  # re-exported: its old home
+from admittance.blocks.validation import check_weight, square_matrix
 
 __all__ = [
     "LQRSolution",
     "NoStabilizingSolutionError",
-    "NotStabilizingError",
     "are_residual",
     "environment_lqr",
     "environment_matrices",
@@ -69,44 +69,12 @@ class NoStabilizingSolutionError(ValueError):
     """The Riccati equation has no stabilizing solution (the problem is not stabilizable)."""
 
 
-class NotStabilizingError(ValueError):
-    """A policy ``u = -K x`` does not stabilize ``x' = A x + B u``: its cost is infinite."""
-
-
-# -- validation helpers (shared with admittance.analysis.adp) ---------------------------------
 
 
 def as_matrix(value: Any, n: int, what: str) -> np.ndarray:
     """``value`` as a finite ``n x n`` float matrix (a scalar means ``value * I``, a vector
     of ``n`` a diagonal matrix); raises :class:`ValueError` naming ``what`` otherwise."""
     return square_matrix(value, n, what)
-
-
-def _symmetric(arr: np.ndarray, what: str) -> np.ndarray:
-    scale = max(1.0, float(np.max(np.abs(arr), initial=0.0)))
-    if np.max(np.abs(arr - arr.T), initial=0.0) > 1e-12 * scale:
-        raise ValueError(f"{what} must be symmetric, got {arr.tolist()}")
-    return 0.5 * (arr + arr.T)
-
-
-def check_weight(arr: np.ndarray, what: str, *, definite: bool) -> np.ndarray:
-    """Symmetrize a weight matrix and check it is positive (semi)definite.
-
-    Raises :class:`ValueError` naming ``what``, its smallest eigenvalue and
-    what is allowed.
-    """
-    arr = _symmetric(np.asarray(arr, dtype=float), what)
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{what} has non-finite entries: {arr.tolist()}")
-    lowest = float(np.linalg.eigvalsh(arr)[0]) if arr.size else 0.0
-    scale = max(1.0, float(np.max(np.abs(arr), initial=0.0)))
-    if definite and lowest <= 1e-14 * scale:
-        raise ValueError(f"{what} must be positive definite; its smallest eigenvalue is "
-                         f"{lowest:.6g} ({what} = {arr.tolist()})")
-    if not definite and lowest < -1e-12 * scale:
-        raise ValueError(f"{what} must be positive semidefinite; its smallest eigenvalue is "
-                         f"{lowest:.6g} ({what} = {arr.tolist()})")
-    return arr
 
 
 def _system(A: Any, B: Any, Q: Any, R: Any) -> tuple[np.ndarray, ...]:

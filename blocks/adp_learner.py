@@ -6,7 +6,7 @@ Between two interval boundaries its continuous state integrates
 one row of the data of eq. (29) (``delta_xixi``, ``I_xixi``, ``I_xiu``) and
 resets the integrals.  When ``intervals`` rows are stored it runs the
 policy iteration of eqs. (31)-(32)
-(:func:`admittance.analysis.adp.policy_iteration`) and outputs the learned
+(:func:`admittance.blocks.policy_iteration.policy_iteration`) and outputs the learned
 gain on its port ``K``, which drives
 :class:`~admittance.blocks.admittance.PolicyAdmittance`: the admittance
 switches online.  :class:`PolicyState` forms ``xi = [q - q0; q_d - q0]``.
@@ -38,7 +38,7 @@ about ``40 / sigma`` of the run's start, ``sigma`` the modes' slowest decay
 rate: 0.28 s at ``w_o = 200`` rad/s), the learner also integrates the mode
 functions times ``xi`` over every interval, and the policy iteration projects
 those columns out of its equations (``nuisance`` of
-:func:`~admittance.analysis.adp.policy_iteration`): data taken during the
+:func:`~admittance.blocks.policy_iteration.policy_iteration`): data taken during the
 transient, from ``t = 0`` on, then give the exact gain, at the price of up to
 ``4 n`` rows per joint of the data.
 """
@@ -50,7 +50,8 @@ from typing import Any
 import numpy as np
 
 from .block import Function, Hybrid
-from .errors import BlockError
+from .errors import BlockError, NotStabilizingError
+from .policy_iteration import RankDeficientDataError, data_growth, policy_iteration
 from .validation import (
     finite_parameter,
     format_eigenvalues,
@@ -90,7 +91,7 @@ def _flag(value: Any, what: str, block: str, *, none: bool = False) -> bool | No
 def _cost_weights(Q: Any, R: Any, n: int, block: str) -> tuple[np.ndarray, np.ndarray]:
     """``Q`` (symmetric positive semidefinite) and ``R`` (symmetric positive definite), by
     the rule the policy iteration applies to them at the learning event
-    (:func:`admittance.analysis.lqr.check_weight`, absolute below unit size: ``floor=1``)."""
+    (:func:`admittance.blocks.validation.check_weight`, absolute below unit size: ``floor=1``)."""
     # Qbar = [[Q, -Q], [-Q, Q]] has the eigenvalues 2 eig(Q) and 0: half of check_weight's
     # 1e-12 on Qbar is the tolerance on Q
     Qn = positive_definite(Q, n, "Q", block, semidefinite=True, floor=1.0, rtol=0.5e-12,
@@ -215,7 +216,7 @@ class ADPLearner(Hybrid):
         above ~1e-17 of its size at the first boundary.  Needs
         ``match_observer`` with an ``observer``.
     max_iter, tol : optional
-        Passed to :func:`~admittance.analysis.adp.policy_iteration`: an
+        Passed to :func:`~admittance.blocks.policy_iteration.policy_iteration`: an
         integer ``>= 1`` and a finite number ``> 0``.
     name : str, optional
         Block name.
@@ -258,7 +259,7 @@ class ADPLearner(Hybrid):
         beyond :data:`MAX_DISCRETE_ENTRIES`.  During the simulation (as a
         :class:`SimulationError`): data whose rank is too low, with the advice
         what to change, and a ``K0`` the data show not to stabilize the
-        system (:func:`~admittance.analysis.adp.policy_iteration`), with the
+        system (:func:`~admittance.blocks.policy_iteration.policy_iteration`), with the
         growth rate of the data when they grow.  The learner does not know the
         environment's ``A``, ``B``, so it cannot check ``K0`` at construction.
 
@@ -426,8 +427,7 @@ class ADPLearner(Hybrid):
 
     def policy_iterations(self, xd: Any) -> list[Any]:
         """Algorithm 1 on the data stored in ``xd``, per group
-        (:class:`~admittance.analysis.adp.PolicyIterationResult` each)."""
-        from admittance.analysis.adp import policy_iteration
+        (:class:`~admittance.blocks.policy_iteration.PolicyIterationResult` each)."""
 
         p = self.params
         out = []
@@ -545,8 +545,6 @@ class ADPLearner(Hybrid):
         return x_new, new
 
     def _learn(self, xd: np.ndarray, p: Any) -> np.ndarray:
-        from admittance.analysis.adp import RankDeficientDataError, policy_iteration
-        from admittance.analysis.lqr import NotStabilizingError
 
         lay, n = self._layout, self._n
         K = xd[lay["K"]].reshape(n, 2 * n).copy()
@@ -583,9 +581,8 @@ class ADPLearner(Hybrid):
 
     def _growth_rate(self, I_xixi: np.ndarray) -> str:
         """The growth of the data as a rate [1/s] (``''`` when they do not grow)."""
-        from admittance.analysis.adp import _data_growth
 
-        growth = _data_growth(I_xixi, self._sizes[2])
+        growth = data_growth(I_xixi, self._sizes[2])
         if growth is None:
             return ""
         factor, k = growth

@@ -18,6 +18,7 @@ __all__ = [
     "AlgebraicLoopError",
     "BlockDefinitionError",
     "BlockError",
+    "NotStabilizingError",
     "SimulationError",
     "SimulationInterrupted",
     "WiringError",
@@ -124,6 +125,10 @@ class SimulationInterrupted(KeyboardInterrupt):
         self.time = time
         self.result = result
         super().__init__(message)
+
+
+class NotStabilizingError(AdmittanceError, ValueError):
+    """A policy ``u = -K x`` does not stabilize ``x' = A x + B u``: its cost is infinite."""
 
 
 @contextmanager

@@ -375,3 +375,30 @@ def policy_gain(value: Any, what: str = "K0", block: str | None = None) -> np.nd
         raise _error(f"parameter '{what}' has non-finite entries {K.tolist()}: a policy gain "
                      "must be finite", block)
     return K
+
+
+def _symmetric_weight(arr: np.ndarray, what: str) -> np.ndarray:
+    scale = max(1.0, float(np.max(np.abs(arr), initial=0.0)))
+    if np.max(np.abs(arr - arr.T), initial=0.0) > 1e-12 * scale:
+        raise ValueError(f"{what} must be symmetric, got {arr.tolist()}")
+    return 0.5 * (arr + arr.T)
+
+
+def check_weight(arr: np.ndarray, what: str, *, definite: bool) -> np.ndarray:
+    """Symmetrize a weight matrix and check it is positive (semi)definite.
+
+    Raises :class:`ValueError` naming ``what``, its smallest eigenvalue and
+    what is allowed.
+    """
+    arr = _symmetric_weight(np.asarray(arr, dtype=float), what)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} has non-finite entries: {arr.tolist()}")
+    lowest = float(np.linalg.eigvalsh(arr)[0]) if arr.size else 0.0
+    scale = max(1.0, float(np.max(np.abs(arr), initial=0.0)))
+    if definite and lowest <= 1e-14 * scale:
+        raise ValueError(f"{what} must be positive definite; its smallest eigenvalue is "
+                         f"{lowest:.6g} ({what} = {arr.tolist()})")
+    if not definite and lowest < -1e-12 * scale:
+        raise ValueError(f"{what} must be positive semidefinite; its smallest eigenvalue is "
+                         f"{lowest:.6g} ({what} = {arr.tolist()})")
+    return arr
