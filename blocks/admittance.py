@@ -27,7 +27,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .block import Continuous
@@ -71,13 +70,12 @@ def _joints(values: dict[str, Any], n: int | None, block: str) -> int:
     return next(iter(sizes.values()), 2)  # all scalars: the two-link arm
 
 
-def _solve(A: Any, b: Any, xp: Any) -> Any:
-    if xp is not np:
-        return ca.solve(A, b)
-    # The engine evaluates a block once per output group; for the group of q_r (which
-    # feeds through from q_d only) the other inputs may still be the zeros they start
-    # as, and K1 = 0 then.  NaN instead of an exception: that value is discarded, and a
-    # truly singular K1 shows up as a non-finite qdd_r that the engine reports.
+def _solve_or_nan(A: Any, b: Any, xp: Any) -> Any:
+    """``A^-1 b``; for a singular ``A`` non-finite values, as CasADi gives, where numpy
+    would raise: a singular *learned* ``K1`` (an input) is then reported by the engine's
+    finiteness check, naming the block and the port ``qdd_r``."""
+    if xp is not np:  # CasADi's solve never raises
+        return xp.linalg.solve(A, b)
     try:
         return np.linalg.solve(A, b)
     except np.linalg.LinAlgError:
@@ -110,19 +108,23 @@ class _DeviationModel(Continuous, abstract=True):
     def _accel(self, t, delta, rate, u, p, xp):  # pragma: no cover - subclasses define it
         raise NotImplementedError
 
-    def output(self, t, x, u, p, xp):
+    # One function per output: q_r and qd_r feed through from q_d and qd_d only, so a
+    # loop through them has the engine compute them before tau_hat exists; computing
+    # them alone never hands _accel (a linear solve) inputs not yet evaluated.
+    def output_q_r(self, t, x, u, p, xp):
+        return u[0] + x[: self._n]
+
+    def output_qd_r(self, t, x, u, p, xp):
+        return u[1] + x[self._n:]
+
+    def output_qdd_r(self, t, x, u, p, xp):
         n = self._n
-        delta, rate = x[:n], x[n:]
-        q_d, qd_d, qdd_d = u[0], u[1], u[2]
-        return q_d + delta, qd_d + rate, qdd_d + self._accel(t, delta, rate, u, p, xp)
+        return u[2] + self._accel(t, x[:n], x[n:], u, p, xp)
 
     def derivative(self, t, x, u, p, xp):
         n = self._n
         delta, rate = x[:n], x[n:]
-        accel = self._accel(t, delta, rate, u, p, xp)
-        if xp is np:
-            return np.concatenate((rate, accel))
-        return ca.vertcat(rate, accel)
+        return xp.concatenate((rate, self._accel(t, delta, rate, u, p, xp)))
 
 
 class Admittance(_DeviationModel):
@@ -284,7 +286,7 @@ class Admittance(_DeviationModel):
 
     def _accel(self, t, delta, rate, u, p, xp):
         tau_hat = u[3]
-        return _solve(p.mass, -tau_hat - p.damping @ rate - p.stiffness @ delta, xp)
+        return xp.linalg.solve(p.mass, -tau_hat - p.damping @ rate - p.stiffness @ delta)
 
 
 class PolicyAdmittance(_DeviationModel):
@@ -403,6 +405,6 @@ class PolicyAdmittance(_DeviationModel):
         n = self._n
         q_d, tau_hat, K, phi = u[0], u[3], u[4], u[5]
         K1, K2 = K[:, :n], K[:, n:]
-        target = _solve(K1, tau_hat + phi - (K1 + K2) @ (q_d - p.q0), xp)
+        target = _solve_or_nan(K1, tau_hat + phi - (K1 + K2) @ (q_d - p.q0), xp)
         w = p.bandwidth
         return w * w * (target - delta) - 2.0 * w * rate

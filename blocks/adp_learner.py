@@ -508,7 +508,7 @@ class ADPLearner(Hybrid):
 
     def _zxi(self, z: Any, xi: Any, xp: Any) -> Any:
         """Per group ``kron(z, xi_g)``, concatenated (the free-response columns)."""
-        if xp is not np:
+        if xp is not np:  # CasADi: one kron per group; numpy: all groups in one broadcast
             import casadi as ca
 
             return ca.vertcat(*[ca.kron(z, xi[[int(i) for i in a]]) for a in self._xi_index])

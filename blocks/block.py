@@ -278,7 +278,8 @@ class Block:
         if cls.category is None or abstract:
             return
         wanted = _SIGNATURES[cls.category]
-        per_port = [m for m in vars(cls) if m.startswith(PORT_OUTPUT_PREFIX)]
+        per_port = [m for m in dir(cls) if m.startswith(PORT_OUTPUT_PREFIX)
+                    and callable(getattr(cls, m))]
         if per_port and "output" not in wanted:
             raise BlockDefinitionError(f"{cls.__name__} is a {cls.category} block and has no "
                                        f"outputs, so it may not define {per_port[0]}()")

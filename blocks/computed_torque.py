@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .block import Function
@@ -82,15 +81,13 @@ class ComputedTorque(Function):
 
     def output(self, t, u, p, xp):
         q, qd, q_r, qd_r, qdd_r, tau_hat = u
-        # numpy gain vectors become DM columns on symbols (ndarray * SX is an object array)
-        lam, K = (p.Lambda, p.K) if xp is np else (ca.DM(p.Lambda), ca.DM(p.K))
+        # the gain vectors in xp's arrays: numpy's as they are, DM columns for CasADi
+        # (ndarray * SX would be an object array)
+        lam, K = xp.asarray(p.Lambda), xp.asarray(p.K)
         e = q - q_r
         ed = qd - qd_r
         s = ed + lam * e
         v = qd_r - lam * e
         vd = qdd_r - lam * ed
-        m = p.model
-        if xp is np:
-            return m.M(q) @ vd + m.C(q, qd) @ v + m.G(q) + tau_hat - K * s
-        f = m.functions
-        return f["M"](q) @ vd + f["C"](q, qd) @ v + f["G"](q) + tau_hat - K * s
+        m = p.model.on(xp)
+        return m.M(q) @ vd + m.C(q, qd) @ v + m.G(q) + tau_hat - K * s

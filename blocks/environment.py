@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .block import Function
@@ -267,15 +266,10 @@ class JointMassDampingStiffness(_PassiveCoefficients, Function):
 
     def output(self, t, u, p, xp):
         q, qd, tau, tau_other = u
-        m = p.model
+        m = p.model.on(xp)
         load = p.damping @ qd + p.stiffness @ (q - p.q0)
-        if xp is np:
-            rhs = tau - tau_other - m.C(q, qd) @ qd - m.G(q) - load
-            qdd = np.linalg.solve(m.M(q) + p.mass, rhs)
-        else:
-            f = m.functions
-            rhs = tau - tau_other - f["C"](q, qd) @ qd - f["G"](q) - load
-            qdd = ca.solve(f["M"](q) + p.mass, rhs)
+        rhs = tau - tau_other - m.C(q, qd) @ qd - m.G(q) - load
+        qdd = xp.linalg.solve(m.M(q) + p.mass, rhs)
         return p.mass @ qdd + load, qdd
 
 
@@ -379,10 +373,8 @@ class CartesianWall(Function):
     def output(self, t, u, p, xp):
         q, qd = u
         a, s = self._axis, self._side
-        if xp is np:
-            pos, J = p.model.kappa(q), p.model.J(q)
-        else:
-            pos, J = p.model.functions["kappa"](q), p.model.functions["J"](q)
+        m = p.model.on(xp)
+        pos, J = m.kappa(q), m.J(q)
         Ja = J[a, :]
         d = s * (pos[a] - p.wall)
         push = xp.where(d > 0, p.k * d + p.c * (s * (Ja @ qd)), 0.0)

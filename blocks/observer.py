@@ -45,7 +45,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import control as ct
 import numpy as np
 from scipy.linalg import eigh
@@ -499,16 +498,7 @@ class MomentumObserver(Continuous):
         n = self._n
         p_hat, tau_hat = x[:n], x[n:]
         tau, q, qd = u
-        m = p.model
-        if xp is np:
-            r = m.M(q) @ qd - p_hat  # momentum innovation y - y_hat
-            drive = tau + qd @ m.C(q, qd) - m.G(q)  # eq. (17); qd @ C = C^T qd
-            out = np.empty(2 * n)  # a fresh array: filling it writes into no input
-            out[:n] = drive - tau_hat + p.L1 @ r
-            out[n:] = p.A_tau @ tau_hat + p.L2 @ r
-            return out
-        f = m.functions
-        r = ca.mtimes(f["M"](q), qd) - p_hat
-        drive = tau + ca.mtimes(f["C"](q, qd).T, qd) - f["G"](q)
-        return ca.vertcat(drive - tau_hat + ca.mtimes(p.L1, r),
-                          ca.mtimes(p.A_tau, tau_hat) + ca.mtimes(p.L2, r))
+        m = p.model.on(xp)
+        r = m.M(q) @ qd - p_hat  # momentum innovation y - y_hat
+        drive = tau + m.C(q, qd).T @ qd - m.G(q)  # eq. (17)
+        return xp.concatenate((drive - tau_hat + p.L1 @ r, p.A_tau @ tau_hat + p.L2 @ r))

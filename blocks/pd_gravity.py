@@ -65,5 +65,4 @@ class PDGravity(Function):
 
     def output(self, t, u, p, xp):
         q_d, qd_d, q, qd, tau_ff = u
-        g = p.model.G(q) if xp is np else p.model.functions["G"](q)
-        return g + p.kp * (q_d - q) + p.kd * (qd_d - qd) + tau_ff
+        return p.model.on(xp).G(q) + p.kp * (q_d - q) + p.kd * (qd_d - qd) + tau_ff

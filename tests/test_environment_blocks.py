@@ -20,8 +20,6 @@ Tolerances
 
 from __future__ import annotations
 
-import types
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -40,9 +38,11 @@ from admittance.blocks import (
     evaluate_block,
 )
 from admittance.blocks.evaluate import block_parameters
+from admittance.blocks.namespaces import casadi_xp
 from admittance.diagrams import Diagram, simulate
 
-CASADI_XP = types.SimpleNamespace(where=lambda c, a, b: ca.if_else(c, a, b), exp=ca.exp)
+# The CasADi array namespace: what the compiled backend hands the blocks.
+CASADI_XP = casadi_xp
 
 
 @pytest.fixture(scope="module")

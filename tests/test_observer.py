@@ -19,8 +19,6 @@ Tolerances
 
 from __future__ import annotations
 
-import types
-
 import casadi as ca
 import control as ct
 import numpy as np
@@ -41,6 +39,7 @@ from admittance.blocks import (
     evaluate_block,
 )
 from admittance.blocks.evaluate import block_parameters
+from admittance.blocks.namespaces import casadi_xp
 from admittance.blocks.observer import (
     DEFAULT_BANDWIDTH,
     MomentumObserver,
@@ -52,7 +51,8 @@ from admittance.blocks.observer import (
 )
 from admittance.diagrams import Diagram, simulate
 
-CASADI_XP = types.SimpleNamespace(where=lambda c, a, b: ca.if_else(c, a, b))
+# The CasADi array namespace: what the compiled backend hands the blocks.
+CASADI_XP = casadi_xp
 Q_START = np.array([0.4, 0.6])
 
 
