@@ -161,7 +161,8 @@ class Engine:
         self.reset_discrete()
 
     # -- the plan -------------------------------------------------------------
-    def _plan(self, params: list, mode: str, view: Any = _numpy_view) -> Plan:
+    def _plan(self, params: list, mode: str, view: Any = _numpy_view,
+              perturb: dict[int, Any] | None = None) -> Plan:
         """The plan of ``mode`` ("hot", "checked" or "trace") with ``params`` per leaf."""
         built = self.built
         outputs = []
@@ -192,7 +193,7 @@ class Engine:
             post = {"hot": None, "checked": self._checked_output,
                     "trace": _traced_output}[mode]
             if post is not None:
-                post = _bind_output(post, self, leaf, ports, partial)
+                post = _bind_output(post, self, leaf, ports, partial, perturb)
             outputs.append((kind, fn, _gatherer(leaf.input_slots), params[leaf.index],
                             self._index[leaf.index], self._dindex.get(leaf.index), store,
                             post, g))
@@ -363,17 +364,21 @@ class Engine:
 
     # -- tracing --------------------------------------------------------------
     def trace(self, t: Any, x: Any, xd: list, params: list, xp: Any, signals: list,
-              dx: Any, view: Any) -> Any:
+              dx: Any, view: Any, perturb: Mapping[int, Any] | None = None) -> Any:
         """Run the plan on CasADi symbols; fills ``signals`` (each in its port's shape)
         and the derivative column ``dx``, and returns ``dx``.
 
         ``xd`` holds each discrete state as a symbol in its declared shape,
         ``params`` the parameters per leaf (symbols where traced so),
         ``signals`` starts as zeros and the constants, and ``view(column,
-        shape)`` shows a flat column in a state's shape.  A block method that
-        raises gives :class:`~admittance.diagrams.compiled.UntraceableBlockError`.
+        shape)`` shows a flat column in a state's shape.  ``perturb`` maps
+        output slots to values (symbols) added to the signal right where it
+        is computed, so every reader sees ``y + perturbation`` (a
+        linearization's input point).  A block method that raises gives
+        :class:`~admittance.diagrams.compiled.UntraceableBlockError`.
         """
-        return self.walk(self._plan(params, "trace", view), t, x, xd, signals, xp, dx)
+        plan = self._plan(params, "trace", view, dict(perturb or {}))
+        return self.walk(plan, t, x, xd, signals, xp, dx)
 
     # -- discrete updates -----------------------------------------------------
     def discrete_index(self, leaf: Leaf) -> int:
@@ -495,9 +500,9 @@ def _for_store(block: Block, ports: tuple[int, ...], partial: bool, values: dict
 
 
 def _bind_output(post: Any, engine: Engine, leaf: Leaf, ports: tuple[int, ...],
-                 partial: bool) -> Any:
+                 partial: bool, perturb: dict[int, Any] | None = None) -> Any:
     if post is _traced_output:
-        return lambda t, u, raw: _traced_output(leaf, ports, partial, raw)
+        return lambda t, u, raw: _traced_output(leaf, ports, partial, raw, perturb)
     return lambda t, u, raw: post(leaf, ports, partial, t, u, raw)
 
 
@@ -507,7 +512,8 @@ def _bind_derivative(post: Any, engine: Engine, leaf: Leaf) -> Any:
     return lambda t, x, u, d: post(leaf, t, x, u, d)
 
 
-def _traced_output(leaf: Leaf, ports: tuple[int, ...], partial: bool, raw: Any) -> Any:
+def _traced_output(leaf: Leaf, ports: tuple[int, ...], partial: bool, raw: Any,
+                   perturb: dict[int, Any] | None = None) -> Any:
     from .compiled import flat_column, port_view  # CasADi-only helpers
 
     b = leaf.block
@@ -515,8 +521,10 @@ def _traced_output(leaf: Leaf, ports: tuple[int, ...], partial: bool, raw: Any) 
     outs = list(b.outputs.values())
     for k in ports:
         shape = outs[k].shape
-        values[k] = port_view(flat_column(values[k], shape, f"output '{outs[k].name}'",
-                                          leaf.name), shape)
+        column = flat_column(values[k], shape, f"output '{outs[k].name}'", leaf.name)
+        if perturb and leaf.output_slots[k] in perturb:
+            column = column + perturb[leaf.output_slots[k]]
+        values[k] = port_view(column, shape)
     return _for_store(b, ports, partial, values)
 
 
