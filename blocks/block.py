@@ -311,6 +311,7 @@ class Block:
         self.outputs = PortMap(self, "output")
         self.params: dict[str, Any] = {}
         self.state_shape: tuple[int, ...] | None = None
+        self.state_names: tuple[str, ...] = ()
         self.initial_state: np.ndarray | None = None
         self.discrete_shape: tuple[int, ...] | None = None
         self.initial_discrete: np.ndarray | None = None
@@ -403,12 +404,28 @@ class Block:
                              block=self.name)
         return arr
 
-    def declare_state(self, shape: Any, initial: Any = 0.0) -> None:
-        """Declare the continuous state (one array of ``shape``) and its initial value."""
+    def declare_state(self, shape: Any, initial: Any = 0.0, *,
+                      names: Any = None) -> None:
+        """Declare the continuous state (one array of ``shape``) and its initial value.
+
+        ``names`` optionally names the entries (flattened row-major), e.g.
+        ``["q[0]", "q[1]", "qd[0]", "qd[1]"]``; linearizations and reports
+        call them ``"<block>.<name>"``, unnamed entries ``"<block>.x[i]"``.
+        """
         if self.category not in ("continuous", "hybrid"):
             raise BlockError(f"a {self.category} block has no continuous state", block=self.name)
         self.state_shape = as_shape(shape, "state shape")
         self.initial_state = self._value_of_shape(initial, self.state_shape, "initial state")
+        size = int(np.prod(self.state_shape))
+        if names is None:
+            self.state_names = tuple(f"x[{i}]" for i in range(size))
+        else:
+            names = tuple(str(n) for n in names)
+            if len(names) != size or len(set(names)) != size:
+                raise BlockError(f"names of the state must be {size} distinct strings (one "
+                                 f"per entry of shape {self.state_shape}), got {names!r}",
+                                 block=self.name)
+            self.state_names = names
 
     def declare_discrete_state(self, shape: Any, initial: Any = 0.0) -> None:
         """Declare the discrete state (one array of ``shape``) and its initial value."""

@@ -130,7 +130,8 @@ class Robot(Continuous):
         self.add_output("xd", 2, unit="m/s", description="end-effector velocity J(q) qd",
                         feedthrough=())
         self.add_parameter("model", model)
-        self.declare_state(2 * n, np.concatenate((q0, qd0)))
+        self.declare_state(2 * n, np.concatenate((q0, qd0)),
+                           names=[f"q[{i}]" for i in range(n)] + [f"qd[{i}]" for i in range(n)])
 
     @property
     def n(self) -> int:
