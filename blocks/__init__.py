@@ -20,6 +20,7 @@ from .block import (
     Sink,
     Source,
 )
+from .callable_blocks import FunctionBlock, ODEBlock
 from .computed_torque import ComputedTorque
 from .constant import Constant
 from .environment import CartesianWall, JointDampingStiffness, JointMassDampingStiffness
@@ -31,6 +32,7 @@ from .errors import (
     NotStabilizingError,
     SimulationError,
     SimulationInterrupted,
+    StopSimulation,
     WiringError,
 )
 from .evaluate import BlockEvaluation, evaluate_block
@@ -38,13 +40,16 @@ from .exploration import ExplorationNoise
 from .gain import Gain
 from .integrator import Integrator
 from .logger import Logger
+from .lookup import LookupTable1D
 from .observer import MomentumObserver, ObserverGain, observer_gain, observer_transfer
 from .pd_gravity import PDGravity
+from .pid import PID
 from .product import Product
 from .rbf import RBFLayer
 from .rbf_controller import RBFController
 from .robot import Robot
 from .robot_model import ArmModel, ArmParameters, generate_arm_model
+from .routing import Demux, Mux, Selector, Switch
 from .sampled import SampledFunction, ZeroOrderHold
 from .saturation import Saturation
 from .signal import Signal, Sine
@@ -59,6 +64,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
 __all__ = [
+    "PID",
     "ADPLearner",
     "Admittance",
     "AdmittanceError",
@@ -73,10 +79,12 @@ __all__ = [
     "ComputedTorque",
     "Constant",
     "Continuous",
+    "Demux",
     "DesiredTrajectory",
     "Discrete",
     "ExplorationNoise",
     "Function",
+    "FunctionBlock",
     "Gain",
     "Hybrid",
     "Integrator",
@@ -84,8 +92,11 @@ __all__ = [
     "JointMassDampingStiffness",
     "LinearSystem",
     "Logger",
+    "LookupTable1D",
     "MomentumObserver",
+    "Mux",
     "NotStabilizingError",
+    "ODEBlock",
     "ObserverGain",
     "PDGravity",
     "Parameters",
@@ -99,6 +110,7 @@ __all__ = [
     "Robot",
     "SampledFunction",
     "Saturation",
+    "Selector",
     "Signal",
     "SimulationError",
     "SimulationInterrupted",
@@ -106,7 +118,9 @@ __all__ = [
     "Sink",
     "Source",
     "Step",
+    "StopSimulation",
     "Sum",
+    "Switch",
     "WiringError",
     "ZeroOrderHold",
     "evaluate_block",

@@ -250,6 +250,15 @@ _SIGNATURES: dict[str, dict[str, tuple[str, ...]]] = {
     "sink": {},
 }
 _METHODS = ("output", "derivative", "update")
+# Zero-crossing events (optional methods of blocks with a continuous state).
+_CROSSING_SIGNATURES: dict[str, dict[str, tuple[str, ...]]] = {
+    "continuous": {"crossing": ("t", "x", "u", "p", "xp"),
+                   "on_crossing": ("t", "x", "u", "p", "xp", "which")},
+    "hybrid": {"crossing": ("t", "x", "xd", "u", "p", "xp"),
+               "on_crossing": ("t", "x", "xd", "u", "p", "xp", "which")},
+}
+#: Directions a zero crossing may be declared with.
+CROSSING_DIRECTIONS = ("rising", "falling", "either")
 
 
 @dataclass
@@ -287,6 +296,14 @@ class Block:
             _check_signature(cls, method, wanted["output"])
         if per_port and getattr(cls, "output", None) is getattr(Block, "output", None):
             cls.output = _composed_output  # output() from the per-port functions
+        for method, signature in _CROSSING_SIGNATURES.get(cls.category, {}).items():
+            if getattr(cls, method, None) is not None:
+                _check_signature(cls, method, signature)
+        for method in ("crossing", "on_crossing"):
+            if cls.category not in _CROSSING_SIGNATURES and getattr(cls, method, None):
+                raise BlockDefinitionError(
+                    f"{cls.__name__} is a {cls.category} block and may not define {method}(): "
+                    "zero-crossing events reset a continuous state (Continuous or Hybrid)")
         for method in _METHODS:
             impl = getattr(cls, method, None)
             defined = impl is not None and impl is not getattr(Block, method, None)
@@ -312,6 +329,7 @@ class Block:
         self.params: dict[str, Any] = {}
         self.state_shape: tuple[int, ...] | None = None
         self.state_names: tuple[str, ...] = ()
+        self.crossing_directions: tuple[str, ...] = ()
         self.initial_state: np.ndarray | None = None
         self.discrete_shape: tuple[int, ...] | None = None
         self.initial_discrete: np.ndarray | None = None
@@ -453,6 +471,34 @@ class Block:
         if period is None and not times:
             raise BlockError("give a sample period or a list of event times", block=self.name)
         self.sampling = _Sampling(None if period is None else float(period), float(offset), times)
+
+    def declare_zero_crossings(self, *directions: str) -> None:
+        """Declare zero-crossing events: one per direction (``"rising"``, ``"falling"``
+        or ``"either"``).
+
+        The block then defines ``crossing(t, x, u, p, xp)`` returning one value
+        per event (``(t, x, xd, u, p, xp)`` for a hybrid block), and
+        ``on_crossing(t, x, u, p, xp, which)`` returning the new state when
+        the events ``which`` (a tuple of indices) cross zero in their
+        direction (a hybrid block returns ``(x, xd)``).  The scheduler locates
+        each crossing in time (see :mod:`admittance.diagrams.simulator`); to
+        end the run there, raise :class:`~admittance.blocks.errors.StopSimulation`.
+        """
+        if self.category not in _CROSSING_SIGNATURES:
+            raise BlockError(f"a {self.category} block has no continuous state for a zero "
+                             "crossing to reset; use a Continuous or Hybrid block",
+                             block=self.name)
+        for method in ("crossing", "on_crossing"):
+            if getattr(type(self), method, None) is None:
+                raise BlockError(f"declares zero crossings but defines no {method}() "
+                                 f"{_CROSSING_SIGNATURES[self.category][method]}",
+                                 block=self.name)
+        bad = [d for d in directions if d not in CROSSING_DIRECTIONS]
+        if not directions or bad:
+            raise BlockError(f"zero-crossing directions must be some of "
+                             f"{', '.join(CROSSING_DIRECTIONS)}, got {directions!r}",
+                             block=self.name)
+        self.crossing_directions = tuple(directions)
 
     # -- helpers ----------------------------------------------------------
     def _check_new_port(self, name: str) -> None:

@@ -21,6 +21,7 @@ __all__ = [
     "NotStabilizingError",
     "SimulationError",
     "SimulationInterrupted",
+    "StopSimulation",
     "WiringError",
     "as_block_error",
 ]
@@ -125,6 +126,14 @@ class SimulationInterrupted(KeyboardInterrupt):
         self.time = time
         self.result = result
         super().__init__(message)
+
+
+class StopSimulation(Exception):
+    """Raised by a block's ``on_crossing`` to end the run at the located crossing.
+
+    The simulation returns normally with ``result.meta["status"] ==
+    "stopped"`` and ``result.meta["stopped_by"]`` naming the block.
+    """
 
 
 class NotStabilizingError(AdmittanceError, ValueError):

@@ -24,6 +24,7 @@ import numpy as np
 
 from admittance.blocks.block import Block
 from admittance.blocks.errors import AdmittanceError, BlockError, SimulationError
+from admittance.blocks.errors import StopSimulation as _Stop
 from admittance.blocks.evaluate import block_parameters, output_tuple
 
 from .build import BuiltDiagram, Leaf
@@ -155,6 +156,13 @@ class Engine:
                                    built.slot_shapes[: built.n_outputs]] + list(built.constants)
         self.n_out = built.n_outputs
         self.plan = self._plan(self.params, "hot")
+        # blocks with zero-crossing events: (leaf, kind, gather, params, state slice, xd index)
+        self.crossing_leaves = [leaf for leaf in built.leaves
+                                if leaf.block.crossing_directions]
+        self._crossing_steps = [
+            (leaf, _KIND[leaf.block.category], _gatherer(leaf.input_slots),
+             self.params[leaf.index], self.state_slices[leaf.name],
+             self._dindex.get(leaf.index)) for leaf in self.crossing_leaves]
         self._checked: Plan | None = None
         self._last: tuple[list | None, float | None] = (None, None)
         self.xd: list[np.ndarray] = []
@@ -379,6 +387,75 @@ class Engine:
         """
         plan = self._plan(params, "trace", view, dict(perturb or {}))
         return self.walk(plan, t, x, xd, signals, xp, dx)
+
+    # -- zero crossings -------------------------------------------------------
+    def crossings(self, t: float, x: np.ndarray) -> list[np.ndarray]:
+        """Each crossing block's event values at ``(t, x)``; the signals must hold the
+        outputs at ``(t, x)`` (call :meth:`outputs` first)."""
+        s = self.signals
+        values = []
+        for leaf, kind, gather, p, sl, dk in self._crossing_steps:
+            b = leaf.block
+            xc = x[sl].reshape(b.state_shape)
+            u = gather(s)
+            try:
+                g = b.crossing(t, xc, u, p, np) if kind == 2 else \
+                    b.crossing(t, xc, self.xd[dk], u, p, np)
+            except (AdmittanceError, _Stop):
+                raise
+            except Exception as exc:
+                raise self._run_failure(leaf, "crossing", t, x, u, exc) from exc
+            g = np.asarray(g, dtype=float).reshape(-1)
+            if g.shape != (len(b.crossing_directions),):
+                raise BlockError(f"crossing() returned {g.size} values; the block declares "
+                                 f"{len(b.crossing_directions)} zero crossings",
+                                 block=leaf.name, port="crossing")
+            values.append(g)
+        return values
+
+    def apply_crossings(self, t: float, x: np.ndarray, hits: dict[int, tuple[int, ...]]
+                        ) -> np.ndarray:
+        """Run ``on_crossing`` of the crossing blocks ``hits`` (index into
+        :attr:`crossing_leaves` -> the events that crossed) from the outputs at
+        ``(t, x)``, all reading the same values; the new state."""
+        s = self.signals
+        new = []
+        for k, which in sorted(hits.items()):
+            leaf, kind, gather, p, sl, dk = self._crossing_steps[k]
+            b = leaf.block
+            xc = x[sl].reshape(b.state_shape)
+            u = gather(s)
+            try:
+                if kind == 2:
+                    xn, xdn = b.on_crossing(t, xc, u, p, np, which), None
+                else:
+                    res = b.on_crossing(t, xc, self.xd[dk], u, p, np, which)
+                    if not (isinstance(res, tuple) and len(res) == 2):
+                        raise BlockError("on_crossing() of a hybrid block must return "
+                                         "(x, xd)", block=leaf.name)
+                    xn, xdn = res
+            except (AdmittanceError, _Stop):
+                raise
+            except Exception as exc:
+                raise self._run_failure(leaf, "on_crossing", t, x, u, exc) from exc
+            xn = np.asarray(xn, dtype=float)
+            if xn.shape != b.state_shape or not np.all(np.isfinite(xn)):
+                raise BlockError(f"on_crossing() at t = {t:.9g} s returned a state "
+                                 f"{xn.tolist()}; it must be finite, of shape {b.state_shape}",
+                                 block=leaf.name, port="state")
+            if xdn is not None:
+                xdn = np.asarray(xdn, dtype=float)
+                if xdn.shape != b.discrete_shape or not np.all(np.isfinite(xdn)):
+                    raise BlockError(f"on_crossing() returned a discrete state "
+                                     f"{xdn.tolist()}; it must be finite, of shape "
+                                     f"{b.discrete_shape}", block=leaf.name)
+            new.append((sl, xn, dk, xdn))
+        x = x.copy()
+        for sl, xn, dk, xdn in new:  # committed together, as discrete updates are
+            x[sl] = xn.reshape(-1)
+            if xdn is not None:
+                self.xd[dk] = xdn
+        return x
 
     # -- discrete updates -----------------------------------------------------
     def discrete_index(self, leaf: Leaf) -> int:

@@ -25,12 +25,14 @@ import numpy as np
 import scipy.integrate
 
 from admittance.blocks.errors import SimulationError
+from admittance.blocks.errors import StopSimulation as StopSimulationSignal
 
 from .engine import Engine
 from .result import SimulationResult
 
-__all__ = ["ADAPTIVE_METHODS", "RunLog", "rk4_step", "run_adaptive", "run_cvodes", "run_rk4",
-           "run_rk4_compiled", "update_times"]
+__all__ = ["ADAPTIVE_METHODS", "CROSSING_TOLERANCE", "RunLog", "RunStopped", "rk4_step",
+           "run_adaptive", "run_cvodes", "run_rk4", "run_rk4_compiled", "run_rk4_events",
+           "update_times"]
 
 
 def rk4_step(f: Any, t: Any, x: Any, h: Any, k1: Any = None, t_end: Any = None) -> Any:
@@ -336,6 +338,151 @@ def run_rk4(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
     return 4 * step + 1
 
 
+class RunStopped(Exception):
+    """A block's ``on_crossing`` raised StopSimulation at ``time``."""
+
+    def __init__(self, time: float, block: str, message: str):
+        self.time, self.block = time, block
+        super().__init__(message)
+
+
+#: Zero crossings are located to this absolute tolerance in time (s).
+CROSSING_TOLERANCE = 1e-12
+
+
+def _crossed(before: np.ndarray, after: np.ndarray, directions: tuple[str, ...]) -> list[int]:
+    """The events whose value changed sign in their direction (a value that leaves
+    zero is not a crossing; one that reaches zero is)."""
+    hit = []
+    for i, d in enumerate(directions):
+        a, b = before[i], after[i]
+        if (d != "falling" and a < 0.0 <= b) or (d != "rising" and a > 0.0 >= b):
+            hit.append(i)
+    return hit
+
+
+def _locate_crossing(engine: Engine, t: float, t_next: float, state_at: Any,
+                     g0: list[np.ndarray], g1: list[np.ndarray]
+                     ) -> tuple[float, np.ndarray, dict] | None:
+    """The first zero crossing in the step from ``t`` to ``t_next``, if any.
+
+    ``state_at(s)`` is the state inside the step (RK4: the step of the shorter
+    length, fourth order like the step; the adaptive solvers: their dense
+    output); each crossing is found by Brent's method to
+    :data:`CROSSING_TOLERANCE`.  Returns ``(time, state, {block: events})``.
+    """
+    from scipy.optimize import brentq
+
+    candidates = [(k, i) for k, leaf in enumerate(engine.crossing_leaves)
+                  for i in _crossed(g0[k], g1[k], leaf.block.crossing_directions)]
+    if not candidates:
+        return None
+
+    def value(s: float, k: int, i: int) -> float:
+        xs = state_at(s)
+        engine.outputs(s, xs)
+        return float(engine.crossings(s, xs)[k][i])
+
+    roots = []
+    for k, i in candidates:
+        if g1[k][i] == 0.0:
+            roots.append((t_next, k, i))
+            continue
+        a = g0[k][i]
+        root = brentq(lambda s, k=k, i=i, a=a: value(s, k, i) if s > t else a, t, t_next,
+                      xtol=CROSSING_TOLERANCE, rtol=4 * np.finfo(float).eps)
+        roots.append((root, k, i))
+    tau = min(r for r, _, _ in roots)
+    hits: dict[int, tuple[int, ...]] = {}
+    for r, k, i in roots:
+        if r - tau <= 2 * CROSSING_TOLERANCE:
+            hits[k] = (*hits.get(k, ()), i)
+    return tau, state_at(tau), hits
+
+
+def _reset_at_crossing(engine: Engine, log: RunLog, watch: _Watch, tau: float,
+                       x_tau: np.ndarray, hits: dict) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Log the row just before the reset, run the blocks' ``on_crossing``, record the
+    events; the new state and the event values after it."""
+    engine.outputs(tau, x_tau)
+    log.add(tau, x_tau)
+    watch.push(tau, x_tau)
+    try:
+        x = engine.apply_crossings(tau, x_tau, hits)
+    except StopSimulationSignal as stop:
+        name = engine.crossing_leaves[min(hits)].name
+        log.events.setdefault(name, []).append(tau)
+        raise RunStopped(tau, name, str(stop)) from None
+    for k in hits:
+        log.events.setdefault(engine.crossing_leaves[k].name, []).append(tau)
+    engine.outputs(tau, x)
+    return x, engine.crossings(tau, x)
+
+
+def run_rk4_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
+                   events: list, dt: float, log_every: int) -> int:
+    """Fixed-step RK4 with zero-crossing events located inside the steps.
+
+    After each step the crossing blocks' event values are compared with those
+    at its start; a crossing is located (:func:`_locate_crossing`), the
+    blocks' ``on_crossing`` reset the state there, a row is logged at the
+    crossing, and the integration goes on to the same grid point.
+    """
+    rhs = engine.rhs
+    sched = _Schedule(engine, events, t0, t1)
+    watch = _Watch(engine, log)
+    step = 0
+    nfev = 0
+    for ta, tb in sched.intervals:
+        x = sched.update(engine, log, ta, x)
+        n = max(1, math.ceil((tb - ta) / dt - 1e-9))
+        h = (tb - ta) / n
+        t_end = sched.end(tb)
+        t, i = ta, 0
+        engine.outputs(t, x)
+        g = engine.crossings(t, x)
+        try:
+            while i < n:
+                t_grid = ta + (i + 1) * h if i < n - 1 else tb
+                hs = t_grid - t
+                k1 = rhs(t, x)
+                watch.push(t, x)
+                if t == ta + i * h and (i == 0 or step % log_every == 0):
+                    log.add(t, x)
+                last = t_end if i == n - 1 else None
+                x_new = rk4_step(rhs, t, x, hs, k1, last)
+                nfev += 4
+                if not np.isfinite(x_new).all():
+                    _diagnose_rk4(engine, log, watch, t, x, hs, x_new)
+                engine.outputs(last if last is not None else t_grid, x_new)
+                g_new = engine.crossings(t_grid, x_new)
+
+                def state_at(s: float, t=t, x=x, k1=k1, x_new=x_new, t_grid=t_grid) -> Any:
+                    """Inside the step: the RK4 step of the shorter length."""
+                    return x_new if s >= t_grid else rk4_step(rhs, t, x, s - t, k1)
+
+                found = _locate_crossing(engine, t, t_grid, state_at, g, g_new)
+                if found is None:
+                    x, t, g = x_new, t_grid, g_new
+                    i += 1
+                    step += 1
+                    continue
+                tau, x_tau, hits = found
+                x, g = _reset_at_crossing(engine, log, watch, tau, x_tau, hits)
+                t = tau
+                if t >= t_grid:  # the crossing ended the step
+                    i += 1
+                    step += 1
+        except SimulationError:
+            watch.check()
+            raise
+        watch.check()
+    x = sched.update(engine, log, t1, x)
+    engine.checked_outputs(t1, x, *_last(log))
+    log.add(t1, x)
+    return nfev + 1
+
+
 def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
                       events: list, dt: float, log_every: int, compiled: Any) -> int:
     """RK4 in compiled segments between update times; updates run in Python."""
@@ -481,34 +628,57 @@ def run_adaptive(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: floa
             t_eval = grid[(grid > ta) & (grid < tb - 1e-12 * max(1.0, abs(tb)))]
         k = 0
         solver = None
+        crossing = bool(engine.crossing_leaves)
+        g = engine.crossings(ta, x) if crossing else None  # outputs at ta just computed
         try:
             t_int = sched.end(tb)  # just before tb when a source jumps there
-            solver = solver_class(engine.rhs, ta, x, t_int, rtol=rtol, atol=atol,
-                                  max_step=max_step)
-            while solver.status == "running":
-                message = solver.step()
-                if solver.status == "failed" or not np.isfinite(solver.y).all():
-                    _adaptive_failed(engine, log, watch, method, ta, tb, solver, message)
-                if t_eval is None:
-                    new_t = [solver.t] if solver.t < t_int else []
-                    new_y = [solver.y]
-                else:
-                    stop = int(np.searchsorted(t_eval, solver.t, side="right"))
-                    new_t = t_eval[k:stop]
-                    new_y = solver.dense_output()(new_t).T if len(new_t) else []
-                    k = stop
-                for ti, yi in zip(new_t, new_y):
-                    engine.outputs(float(ti), yi)
-                    log.add(float(ti), yi)
-                    watch.push(float(ti), yi)
-        except SimulationError:
+            t_s, x_s = ta, x
+            while True:  # one solver per stretch between zero crossings
+                solver = solver_class(engine.rhs, t_s, x_s, t_int, rtol=rtol, atol=atol,
+                                      max_step=max_step)
+                found = None
+                while solver.status == "running":
+                    message = solver.step()
+                    if solver.status == "failed" or not np.isfinite(solver.y).all():
+                        _adaptive_failed(engine, log, watch, method, ta, tb, solver, message)
+                    if crossing:
+                        engine.outputs(solver.t, solver.y)
+                        g_new = engine.crossings(solver.t, solver.y)
+                        found = _locate_crossing(engine, solver.t_old, solver.t,
+                                                 solver.dense_output(), g, g_new)
+                        g = g_new
+                    t_hi = found[0] if found else solver.t
+                    if t_eval is None:
+                        new_t = [solver.t] if solver.t < t_int and not found else []
+                        new_y = [solver.y]
+                    else:
+                        stop = int(np.searchsorted(t_eval, t_hi, side="left" if found
+                                                   else "right"))
+                        new_t = t_eval[k:stop]
+                        new_y = solver.dense_output()(new_t).T if len(new_t) else []
+                        k = stop
+                    for ti, yi in zip(new_t, new_y):
+                        engine.outputs(float(ti), yi)
+                        log.add(float(ti), yi)
+                        watch.push(float(ti), yi)
+                    if found:
+                        break
+                nfev += solver.nfev
+                x_out = solver.y
+                if not found:
+                    break
+                tau, x_tau, hits = found
+                x_s, g = _reset_at_crossing(engine, log, watch, tau, x_tau, hits)
+                t_s, x_out = tau, x_s
+                if t_s >= t_int:  # the crossing ended the interval
+                    break
+        except (SimulationError, RunStopped):
             watch.check()  # a non-finite output before it is the likelier cause
             raise
         except Exception as exc:  # the solver itself choked (BDF's LU on a NaN Jacobian)
             _adaptive_failed(engine, log, watch, method, ta, tb, solver,
                              f"{type(exc).__name__}: {exc}")
-        nfev += solver.nfev
-        x = solver.y
+        x = x_out
         watch.check()  # before the discrete states change
     x = sched.update(engine, log, t1, x)
     engine.checked_outputs(t1, x, *_last(log))

@@ -21,6 +21,24 @@ continuous state of all blocks and ``xd`` the discrete states::
         integrate x from t to t_next with xd held constant (zero-order hold)
         t = t_next
 
+Zero crossings
+~~~~~~~~~~~~~~
+A block with a continuous state may declare zero-crossing events
+(:meth:`~admittance.blocks.block.Block.declare_zero_crossings`; the
+:class:`~admittance.blocks.Integrator` with ``reset=`` does).  After every
+step the scheduler compares each event value ``crossing(t, x, u)`` with its
+value at the step's start; a sign change in the declared direction is
+located by Brent's method to 1e-12 s on the state inside the step (RK4: the
+RK4 step of the shorter length, fourth order like the step; the adaptive
+solvers: their dense output).  At the crossing a row is logged, every block
+whose event crossed there runs ``on_crossing`` on the same outputs and the
+new states are committed together; the time is recorded in
+``result.events[block]``, a row is logged after the reset, and the
+integration goes on (RK4: to the same grid point, then on the grid).  A block
+ends the run by raising :class:`~admittance.blocks.errors.StopSimulation`
+(``meta["status"] == "stopped"``).  Crossings run on the numeric backend (the
+compiled one warns and runs there); CVODES refuses them.
+
 Jumps
 ~~~~~
 A block may declare times at which its output jumps
@@ -99,8 +117,8 @@ from .compiled import BackendWarning
 from .diagram import Diagram
 from .engine import Engine
 from .result import SimulationResult
-from .runners import RunLog, update_times
-from .solvers import CVODES, RK4, Backend, Compiled, Solver, positive_option, resolve
+from .runners import RunLog, RunStopped, update_times
+from .solvers import CVODES, RK4, Backend, Compiled, Numeric, Solver, positive_option, resolve
 
 __all__ = ["simulate"]
 
@@ -220,6 +238,15 @@ def simulate(
                               max_step=max_step, jit=jit, graph=graph)
     _check_log_fits(built, t_final - t_start, solver, log_every, log_dt)
 
+    crossing = [leaf.name for leaf in built.leaves if leaf.block.crossing_directions]
+    if crossing and isinstance(solver, CVODES):
+        raise ValueError(f"blocks {', '.join(crossing)} declare zero crossings, which CVODES "
+                         "(through CasADi) cannot locate: use solver='rk4' or 'adaptive'")
+    if crossing and isinstance(backend, Compiled):
+        warnings.warn(f"blocks {', '.join(crossing)} declare zero crossings, which are "
+                      "located on the numeric backend: diagram "
+                      f"'{built.name}' runs there", BackendWarning, stacklevel=2)
+        backend = Numeric()
     compiled = None
     if isinstance(backend, Compiled):
         from .backend import compile_or_warn
@@ -278,6 +305,12 @@ def simulate(
     try:
         nfev = solver.run(engine, log, x, t_start, t_final, events, log_every=log_every,
                           log_dt=log_dt, compiled=compiled)
+    except RunStopped as stop:  # a block ended the run at a zero crossing
+        log.trim()
+        meta.update(status="stopped", stopped_by=stop.block, stop_time=stop.time,
+                    stop_message=str(stop), n_evaluations=None,
+                    wall_time=_time.perf_counter() - start)
+        return log.result(meta)
     except SimulationError as err:
         err.result = partial("failed", err)
         raise

@@ -27,7 +27,14 @@ import numbers
 from dataclasses import dataclass
 from typing import Any
 
-from .runners import ADAPTIVE_METHODS, run_adaptive, run_cvodes, run_rk4, run_rk4_compiled
+from .runners import (
+    ADAPTIVE_METHODS,
+    run_adaptive,
+    run_cvodes,
+    run_rk4,
+    run_rk4_compiled,
+    run_rk4_events,
+)
 
 __all__ = ["CVODES", "RK4", "Adaptive", "Backend", "Compiled", "Numeric", "Solver", "resolve"]
 
@@ -70,7 +77,9 @@ class RK4(Solver):
     def run(self, engine, log, x, t0, t1, events, *, log_every, log_dt, compiled):
         if compiled is not None:
             return run_rk4_compiled(engine, log, x, t0, t1, events, self.dt, log_every,
-                                     compiled)
+                                    compiled)
+        if engine.crossing_leaves:  # zero crossings located inside the steps
+            return run_rk4_events(engine, log, x, t0, t1, events, self.dt, log_every)
         return run_rk4(engine, log, x, t0, t1, events, self.dt, log_every)
 
     def meta(self) -> dict[str, Any]:

@@ -1,0 +1,166 @@
+"""Zero-crossing events: located in time, reset the state, recorded in result.events.
+
+References are closed forms: a bouncing ball (h0 = 10 m, g = 9.81, e = 0.8)
+bounces at t_1 = sqrt(2 h0 / g), then every 2 e^k v_1 / g later.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from admittance.blocks import (
+    BlockDefinitionError,
+    BlockError,
+    Constant,
+    Continuous,
+    Function,
+    Gain,
+    Integrator,
+    StopSimulation,
+)
+from admittance.diagrams import Diagram, simulate
+
+H0, G, E = 10.0, 9.81, 0.8
+
+
+def ball() -> Diagram:
+    """Two Integrators, a Constant and a Gain (issue 14)."""
+    d = Diagram("ball")
+    v = Integrator(initial=0.0, reset="falling", external_initial=True, name="v")
+    h = Integrator(initial=H0, name="h")
+    d.add(Constant(-G, name="g"), v, h, Gain(-E, name="e"))
+    d.connect("g.y", "v.u")
+    d.connect("v.y", "h.u")
+    d.connect("h.y", "v.reset")
+    d.connect("v.y", "e.u")
+    d.connect("e.y", "v.x0")
+    return d
+
+
+def bounce_times(k: int) -> np.ndarray:
+    t1 = math.sqrt(2 * H0 / G)
+    v1 = G * t1
+    times = [t1]
+    for j in range(1, k):
+        times.append(times[-1] + 2 * E**j * v1 / G)
+    return np.array(times)
+
+
+@pytest.mark.parametrize("options", [
+    pytest.param({"dt": 1e-3}, id="rk4-1ms"),
+    pytest.param({"dt": 0.05}, id="rk4-50ms"),
+    pytest.param({"solver": "adaptive", "rtol": 1e-10, "atol": 1e-12}, id="RK45"),
+    pytest.param({"solver": "adaptive", "method": "DOP853", "rtol": 1e-10, "atol": 1e-12},
+                 id="DOP853"),
+])
+def test_bouncing_ball_bounce_times(options):
+    res = simulate(ball(), 8.5, **options)
+    times = res.events["v"]
+    exact = bounce_times(5)
+    assert len(times) >= 5
+    np.testing.assert_allclose(times[:5], exact, atol=1e-6, rtol=0)
+    # the ball never goes below the floor by more than rounding
+    assert res["h.y"].min() > -1e-9
+    # speed after each bounce: e times the speed before
+    for tb in times[:3]:
+        i = int(np.flatnonzero(res.t == tb)[-1])  # the row after the reset
+        before = res["v.y"][i - 1] if res.t[i - 1] == tb else None
+        if before is not None:
+            assert res["v.y"][i] == pytest.approx(-E * before, rel=1e-12)
+
+
+def test_rk4_locates_crossings_far_inside_a_step():
+    res = simulate(ball(), 6.0, dt=0.1)  # 100 ms steps: crossings well inside them
+    np.testing.assert_allclose(res.events["v"][:3], bounce_times(3), atol=1e-9, rtol=0)
+
+
+def test_compiled_backend_warns_and_runs_numeric():
+    from admittance.diagrams.compiled import BackendWarning
+
+    with pytest.warns(BackendWarning, match="zero crossings"):
+        res = simulate(ball(), 4.0, backend="compiled")
+    np.testing.assert_allclose(res.events["v"][:2], bounce_times(2), atol=1e-6, rtol=0)
+
+
+def test_cvodes_refuses_zero_crossings():
+    with pytest.raises(ValueError, match="CVODES .* cannot locate"):
+        simulate(ball(), 3.0, solver="cvodes", backend="compiled")
+
+
+class Fall(Continuous):
+    """A free fall that stops the run when it reaches the floor."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.add_output("h", (), feedthrough=())
+        self.declare_state(2, [H0, 0.0])
+        self.declare_zero_crossings("falling")
+
+    def output(self, t, x, u, p, xp):
+        return x[0]
+
+    def derivative(self, t, x, u, p, xp):
+        return np.array([x[1], -G])
+
+    def crossing(self, t, x, u, p, xp):
+        return [x[0]]
+
+    def on_crossing(self, t, x, u, p, xp, which):
+        raise StopSimulation("reached the floor")
+
+
+@pytest.mark.parametrize("options", [{"dt": 1e-3}, {"solver": "adaptive", "rtol": 1e-10}])
+def test_stop_simulation_ends_the_run_at_the_crossing(options):
+    d = Diagram("fall")
+    d.add(Fall(name="fall"))
+    res = simulate(d, 10.0, **options)
+    t1 = math.sqrt(2 * H0 / G)
+    assert res.meta["status"] == "stopped" and res.meta["stopped_by"] == "fall"
+    assert res.t[-1] == pytest.approx(t1, abs=1e-8)
+    assert res.events["fall"][0] == pytest.approx(t1, abs=1e-8)
+    assert abs(res["fall.h"][-1]) < 1e-6
+
+
+def test_either_direction_and_rising():
+    # x' = 1 from -1 with reset 'rising' on its own value: resets to -1 each time it reaches 0
+    d = Diagram("saw")
+    x = Integrator(initial=-1.0, reset="rising", name="x")
+    d.add(Constant(1.0, name="one"), x)
+    d.connect("one.y", "x.u")
+    d.connect("x.y", "x.reset")
+    res = simulate(d, 3.5, dt=0.03)
+    np.testing.assert_allclose(res.events["x"], [1.0, 2.0, 3.0], atol=1e-10)
+    assert res["x.y"].max() <= 1e-9
+
+
+def test_bad_declarations_are_refused():
+    with pytest.raises(BlockError, match="reset must be None or one of"):
+        Integrator(reset="up")
+    with pytest.raises(BlockError, match="needs a reset direction"):
+        Integrator(external_initial=True)
+    with pytest.raises(BlockDefinitionError, match="may not define crossing"):
+        class Static(Function):
+            def output(self, t, u, p, xp):
+                return u[0]
+
+            def crossing(self, t, u, p, xp):
+                return u[0]
+
+    class NoHandler(Continuous):
+        def __init__(self):
+            super().__init__("nh")
+            self.add_output("y", ())
+            self.declare_state((), 0.0)
+            self.declare_zero_crossings("rising")
+
+        def output(self, t, x, u, p, xp):
+            return x
+
+        def derivative(self, t, x, u, p, xp):
+            return 1.0
+
+    with pytest.raises(BlockError, match="defines no crossing"):
+        NoHandler()
