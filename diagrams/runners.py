@@ -578,6 +578,19 @@ def _last(log: RunLog) -> tuple[list | None, float | None]:
 
 def _diagnose_rk4(engine: Engine, log: RunLog, watch: _Watch | None, t: float,
                   x: np.ndarray, h: float, x_new: np.ndarray) -> None:
+    try:
+        _diagnose_step(engine, log, watch, t, x, h, x_new)
+    except SimulationError as err:
+        if err.port == "state" or not _diverged(log, x):
+            raise
+        # a block overflowed because the whole loop diverged: say how to hold it
+        raise SimulationError(f"{err} The run had diverged before that: "
+                              f"{_divergence_advice(engine, log, t, x, h)}", time=err.time,
+                              block=err.block, port=err.port, result=err.result) from err
+
+
+def _diagnose_step(engine: Engine, log: RunLog, watch: _Watch | None, t: float,
+                   x: np.ndarray, h: float, x_new: np.ndarray) -> None:
     if watch is not None:
         watch.check()  # a non-finite output before this step is the first symptom
     # The row logged at the start of this step may already hold the first
@@ -586,19 +599,78 @@ def _diagnose_rk4(engine: Engine, log: RunLog, watch: _Watch | None, t: float,
         log.drop_from(t)
     last, last_t = _last(log)
     rk4_step(lambda ti, xi: engine.checked_rhs(ti, xi, last, last_t), t, x, h)
-    _raise_state(engine, t + h, x, x_new, t)
+    _raise_state(engine, t + h, x, x_new, t, log, h)
 
 
 def _raise_state(engine: Engine, t: float, x_good: np.ndarray, x_bad: np.ndarray,
-                 t_good: float) -> None:
+                 t_good: float, log: RunLog | None = None, h: float | None = None) -> None:
     bad = [i for i in range(len(x_bad)) if not np.isfinite(x_bad[i])]
     names = ", ".join(engine.locate_state(i) for i in bad[:6])
     block = engine.locate_state(bad[0]).split("[")[0] if bad else None
     raise SimulationError(
         f"the state became non-finite at t = {t:.9g} s ({names}) although every output and "
         f"derivative was finite: the integration diverged (last finite state at "
-        f"t = {t_good:.9g} s: {np.array2string(x_good, precision=6)}). Reduce the step "
-        "size or use solver='adaptive' with a stiff method", time=t, block=block, port="state")
+        f"t = {t_good:.9g} s: {np.array2string(x_good, precision=6, threshold=12)}). "
+        f"{_divergence_advice(engine, log, t_good, x_good, h)}",
+        time=t, block=block, port="state")
+
+
+def _diverged(log: RunLog, x: np.ndarray) -> bool:
+    """Whether the state grew a million times past the run's initial size."""
+    start = log.x[0] if log.x else x
+    return bool(np.max(np.abs(x)) > 1e6 * max(1.0, float(np.max(np.abs(start)))))
+
+
+def _divergence_advice(engine: Engine, log: RunLog | None, t: float, x: np.ndarray,
+                       h: float | None) -> str:
+    """What to change when a run diverges: the fastest mode and the step it allows."""
+    mode = _fastest_mode(engine, log, t, x)
+    if mode is None:
+        return "Reduce the step size or use solver='adaptive' with a stiff method"
+    lam, where, t_mode = mode
+    advice = (f"The fastest mode of the loop linearized at t = {t_mode:.6g} s is "
+              f"{lam.real:.4g}{lam.imag:+.4g}j rad/s (mostly {where})")
+    if h is None:
+        return advice + ": reduce the step size or use a stiff solver"
+    return advice + (f"; RK4 needs |lambda| h below about 2.8, here {abs(lam) * h:.3g} at "
+                     f"h = {h:.3g} s: use dt <= {2.5 / abs(lam):.3g} s, or a stiff solver "
+                     "(solver='adaptive', method='BDF' or 'Radau'; or solver='cvodes' with "
+                     "backend='compiled')")
+
+
+def _fastest_mode(engine: Engine, log: RunLog | None, t: float, x: np.ndarray
+                  ) -> tuple[complex, str, float] | None:
+    """The eigenvalue of largest modulus of the finite-difference Jacobian of the
+    right-hand side, at the last logged state still of the run's own size (a
+    diverged state says nothing about the loop), and the state it lives in most."""
+    if engine.nx == 0 or engine.nx > 2000:
+        return None
+    if log is not None and log.x:
+        scale = 100.0 * max(1.0, float(np.max(np.abs(log.x[0]))))
+        for ti, xi in zip(reversed(log.t), reversed(log.x)):
+            if np.isfinite(xi).all() and float(np.max(np.abs(xi))) <= scale:
+                t, x = ti, xi
+                break
+    try:
+        J = np.empty((engine.nx, engine.nx))
+        for i in range(engine.nx):
+            d = 1e-6 * max(1.0, abs(float(x[i])))
+            e = np.zeros(engine.nx)
+            e[i] = d
+            J[:, i] = (engine.rhs(t, x + e) - engine.rhs(t, x - e)) / (2 * d)
+        if not np.isfinite(J).all():
+            return None
+        lam, vec = np.linalg.eig(J)
+    except Exception:  # the advice is a courtesy: never hide the real error behind it
+        return None
+    k = int(np.argmax(np.abs(lam)))
+    i = int(np.argmax(np.abs(vec[:, k])))
+    where = engine.locate_state(i)
+    for leaf in engine.built.leaves:  # the block's own name for that entry, if it gave one
+        sl = engine.state_slices.get(leaf.name)
+        if sl is not None and sl.start <= i < sl.stop and leaf.block.state_names:
+            where = f"{leaf.name}.{leaf.block.state_names[i - sl.start]}"
+    return complex(lam[k]), where, float(t)
 
 
 #: The integrators of :func:`scipy.integrate.solve_ivp`, by the names it accepts.

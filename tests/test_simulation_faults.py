@@ -329,3 +329,19 @@ def test_cvodes_on_an_untraceable_diagram_says_it_runs_bdf():
         res = simulate(d, 1.0, solver="cvodes", backend="compiled")
     assert res.meta["solver"] == "adaptive" and res.meta["method"] == "BDF"
     assert res.meta["requested_solver"] == "cvodes"
+
+
+def test_a_diverging_rk4_run_names_the_fastest_mode_and_the_step_it_needs():
+    from admittance.blocks import Gain
+
+    d = Diagram("stiff")
+    d.add(Integrator(initial=1.0, name="x"), Gain(-5000.0, name="k"))
+    d.connect("x.y", "k.u")
+    d.connect("k.y", "x.u")
+    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(SimulationError) as info:
+        simulate(d, 1.0, dt=1e-3)
+    text = str(info.value)
+    # x' = -5000 x: the mode is -5000 rad/s; RK4 holds it for h < 2.785/5000
+    assert "fastest mode of the loop linearized" in text and "-5000+0j rad/s" in text
+    assert "mostly x.x[0]" in text and "use dt <= 0.0005 s" in text
+    assert len(info.value.result.t) > 0
