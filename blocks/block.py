@@ -333,6 +333,8 @@ class Block:
         self.initial_state: np.ndarray | None = None
         self.discrete_shape: tuple[int, ...] | None = None
         self.initial_discrete: np.ndarray | None = None
+        if self.category == "hybrid":  # a hybrid block may keep no discrete numbers at all
+            self.discrete_shape, self.initial_discrete = (0,), np.zeros(0)
         self.sampling = _Sampling()
 
     # -- identity ---------------------------------------------------------
@@ -605,6 +607,8 @@ class Hybrid(Block):
     ``output(t, x, xd, u, p, xp)``, ``derivative(t, x, xd, u, p, xp)``,
     ``update(t, x, xd, u, p, xp) -> (x, xd)``: at an update the block may
     reset its continuous state too (e.g. integrals over a data interval).
+    A block that only resets its continuous state at its update times need
+    not declare a discrete state: ``xd`` is then an empty array.
     """
 
 

@@ -11,7 +11,9 @@ Examples
 --------
 >>> from admittance.diagrams.solvers import RK4, Adaptive, Compiled, resolve
 >>> RK4(dt=1e-4)
-RK4(dt=0.0001)
+RK4(dt=0.0001, breakpoints=())
+>>> Adaptive(breakpoints=[2.0, 1.0]).breakpoints    # restart the solver at these times
+(1.0, 2.0)
 >>> Adaptive("BDF", rtol=1e-8).method
 'BDF'
 >>> resolve("cvodes", "numeric")
@@ -47,12 +49,40 @@ def positive_option(owner: str, name: str, value: Any, *, allow_inf: bool = Fals
     return float(value)
 
 
+def breakpoint_times(owner: str, values: Any) -> tuple[float, ...]:
+    """Breakpoints as a sorted tuple of finite floats (a ``ValueError`` naming ``owner``)."""
+    try:
+        times = sorted({float(v) for v in values})
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}: breakpoints must be a sequence of times (s), got "
+                         f"{values!r}") from None
+    if not all(math.isfinite(v) for v in times):
+        raise ValueError(f"{owner}: breakpoints must be finite, got {times}")
+    return tuple(times)
+
+
+def _with_breakpoints(events: list, breakpoints: tuple[float, ...], t0: float,
+                      t1: float) -> list:
+    """The update times with the breakpoints inside ``(t0, t1)`` added (no update due)."""
+    known = [t for t, _ in events]
+    extra = [(b, []) for b in breakpoints if t0 < b < t1
+             and all(abs(b - t) > 1e-9 * max(1.0, abs(b)) for t in known)]
+    return sorted(events + extra, key=lambda e: e[0])
+
+
 class Solver:
-    """Base class of the solver objects; ``name`` is the keyword form (``"rk4"``, ...)."""
+    """Base class of the solver objects; ``name`` is the keyword form (``"rk4"``, ...).
+
+    Every solver takes ``breakpoints``: times at which an integration interval
+    ends (RK4 lands a step there, the adaptive solvers and CVODES restart),
+    as at update times; times where a source jumps are added by the sources
+    themselves (:meth:`~admittance.blocks.block.Block.jump_times`).
+    """
 
     name = ""
     needs_compiled = False
     numeric_only = False
+    breakpoints: tuple[float, ...] = ()
 
     def run(self, engine: Any, log: Any, x: Any, t0: float, t1: float, events: list, *,
             log_every: int, log_dt: float | None, compiled: Any) -> int:
@@ -69,12 +99,15 @@ class RK4(Solver):
     """Classical fixed-step Runge-Kutta with step ``dt`` (s); steps land on update times."""
 
     dt: float = 1e-3
+    breakpoints: tuple[float, ...] = ()
     name = "rk4"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "dt", positive_option("RK4", "dt", self.dt))
+        object.__setattr__(self, "breakpoints", breakpoint_times("RK4", self.breakpoints))
 
     def run(self, engine, log, x, t0, t1, events, *, log_every, log_dt, compiled):
+        events = _with_breakpoints(events, self.breakpoints, t0, t1)
         if compiled is not None:
             return run_rk4_compiled(engine, log, x, t0, t1, events, self.dt, log_every,
                                     compiled)
@@ -95,6 +128,7 @@ class Adaptive(Solver):
     rtol: float = 1e-6
     atol: float = 1e-8
     max_step: float = math.inf
+    breakpoints: tuple[float, ...] = ()
     name = "adaptive"
     numeric_only = True
 
@@ -106,8 +140,10 @@ class Adaptive(Solver):
         object.__setattr__(self, "atol", positive_option("Adaptive", "atol", self.atol))
         object.__setattr__(self, "max_step", positive_option("Adaptive", "max_step", self.max_step,
                                                        allow_inf=True))
+        object.__setattr__(self, "breakpoints", breakpoint_times("Adaptive", self.breakpoints))
 
     def run(self, engine, log, x, t0, t1, events, *, log_every, log_dt, compiled):
+        events = _with_breakpoints(events, self.breakpoints, t0, t1)
         return run_adaptive(engine, log, x, t0, t1, events, self.method, self.rtol,
                              self.atol, self.max_step, log_dt)
 
@@ -122,14 +158,17 @@ class CVODES(Solver):
 
     rtol: float = 1e-6
     atol: float = 1e-8
+    breakpoints: tuple[float, ...] = ()
     name = "cvodes"
     needs_compiled = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "rtol", positive_option("CVODES", "rtol", self.rtol))
         object.__setattr__(self, "atol", positive_option("CVODES", "atol", self.atol))
+        object.__setattr__(self, "breakpoints", breakpoint_times("CVODES", self.breakpoints))
 
     def run(self, engine, log, x, t0, t1, events, *, log_every, log_dt, compiled):
+        events = _with_breakpoints(events, self.breakpoints, t0, t1)
         return run_cvodes(engine, log, x, t0, t1, events, self.rtol, self.atol, log_dt,
                            compiled)
 
@@ -138,7 +177,7 @@ class CVODES(Solver):
 
     def fallback(self) -> Adaptive:
         """scipy's BDF with the same tolerances: what runs when the diagram cannot be traced."""
-        return Adaptive("BDF", self.rtol, self.atol)
+        return Adaptive("BDF", self.rtol, self.atol, breakpoints=self.breakpoints)
 
 
 class Backend:

@@ -74,3 +74,48 @@ def test_the_jump_follows_a_parameter_override():
     res = simulate(lag(Step(T_STEP, after=HEIGHT, name="src")), 2.0, dt=1e-3,
                    params={"src.time": 0.7311})
     assert np.max(np.abs(res["x.y"] - exact(res.t, 0.7311))) < 1e-12
+
+
+def test_breakpoints_cut_the_integration_there():
+    from admittance.diagrams import CVODES, RK4, Adaptive
+
+    for solver, extra in [(RK4(dt=1e-3, breakpoints=[0.33371]), {}),
+                          (Adaptive(breakpoints=[0.33371, 1.5]), {}),
+                          (CVODES(breakpoints=[0.33371]), {"backend": "compiled"})]:
+        res = simulate(lag(Step(T_STEP, after=HEIGHT, name="src")), 2.0, solver=solver,
+                       **extra)
+        assert 0.33371 in res.t.tolist(), solver
+    with pytest.raises(ValueError, match="breakpoints must be finite"):
+        RK4(breakpoints=[float("nan")])
+    with pytest.raises(ValueError, match="breakpoints must be a sequence"):
+        Adaptive(breakpoints=[object()])
+
+
+def test_a_hybrid_block_without_a_discrete_state():
+    from admittance.blocks import Hybrid
+
+    class Kick(Hybrid):
+        """x' = -x, and x += 1 at t = 0.5: no discrete numbers to keep."""
+
+        def __init__(self):
+            super().__init__("kick")
+            self.add_output("y", (), feedthrough=())
+            self.declare_state((), 1.0)
+            self.declare_sampling(times=[0.5])
+
+        def output(self, t, x, xd, u, p, xp):
+            return x
+
+        def derivative(self, t, x, xd, u, p, xp):
+            return -x
+
+        def update(self, t, x, xd, u, p, xp):
+            return x + 1.0, xd
+
+    d = Diagram("kick")
+    d.add(Kick())
+    exact = (np.exp(-0.5) + 1.0) * np.exp(-0.5)
+    for backend in ("numeric", "compiled"):
+        res = simulate(d, 1.0, dt=1e-3, backend=backend)
+        assert abs(res["kick.y"][-1] - exact) < 1e-12
+        assert res.events["kick"].tolist() == [0.5]
