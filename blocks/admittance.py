@@ -33,9 +33,9 @@ from .block import Continuous
 from .errors import BlockError
 from .validation import (
     finite_parameter,
+    joint_count,
     policy_gain,
     positive_definite,
-    positive_integer,
     positive_scalar,
 )
 
@@ -57,17 +57,6 @@ def _square(value: Any, n: int | None, what: str, block: str) -> np.ndarray:
     want = "a scalar, a vector or a square matrix" if n is None else \
         f"a scalar, ({n},) or ({n}, {n})"
     raise BlockError(f"parameter '{what}' has shape {arr.shape}, expected {want}", block=block)
-
-
-def _joints(values: dict[str, Any], n: int | None, block: str) -> int:
-    sizes = {what: np.shape(v)[0] for what, v in values.items() if np.ndim(v) > 0}
-    if n is not None:
-        sizes["n"] = positive_integer(n, "n", block, reason="the number of joints")
-    if len(set(sizes.values())) > 1:
-        text = ", ".join(f"{k} -> {v}" for k, v in sizes.items())
-        raise BlockError(f"the parameters imply different numbers of joints ({text})",
-                         block=block)
-    return next(iter(sizes.values()), 2)  # all scalars: the two-link arm
 
 
 def _solve_or_nan(A: Any, b: Any, xp: Any) -> Any:
@@ -191,7 +180,7 @@ class Admittance(_DeviationModel):
                  initial: Any = None, name: str | None = None):
         super().__init__(name)
         block = self.name
-        n = _joints({"mass": mass, "damping": damping, "stiffness": stiffness}, n, block)
+        n = joint_count({"mass": mass, "damping": damping, "stiffness": stiffness}, n, block)
         self._ports(n)
         if initial is not None:
             self.declare_state(2 * n, finite_parameter(initial, "initial", block))

@@ -27,33 +27,12 @@ from .robot_model import ArmModel
 from .validation import (
     finite_parameter,
     finite_scalar,
+    joint_count,
     nonnegative_scalar,
     positive_definite,
-    positive_integer,
 )
 
 __all__ = ["CartesianWall", "JointDampingStiffness", "JointMassDampingStiffness"]
-
-
-def _infer_joints(values: dict[str, Any], n: int | None, block: str, n_from: str = "n") -> int:
-    """The number of joints implied by the shapes of ``values`` (and by ``n``, if given;
-    ``n_from`` names where ``n`` comes from in the error message)."""
-    found: dict[str, int] = {}
-    for what, value in values.items():
-        shape = np.shape(value)
-        if len(shape) == 1 or (len(shape) == 2 and shape[0] == shape[1]):
-            found[what] = shape[0]
-        elif len(shape) > 0:
-            raise BlockError(f"parameter '{what}' has shape {shape}: give a scalar, a vector "
-                             "of n (a diagonal) or an n x n matrix", block=block)
-    if n is not None:
-        found = {n_from: positive_integer(n, "n", block), **found}
-    sizes = set(found.values())
-    if len(sizes) > 1:
-        text = ", ".join(f"{k} -> {v}" for k, v in found.items())
-        raise BlockError(f"the parameters imply different numbers of joints ({text})",
-                         block=block)
-    return sizes.pop() if sizes else 2
 
 
 def _coefficient(value: Any, n: int, what: str, block: str, *, symmetric: bool) -> np.ndarray:
@@ -148,7 +127,7 @@ class JointDampingStiffness(_PassiveCoefficients, Function):
                  name: str | None = None):
         super().__init__(name)
         block = self.name
-        n = _infer_joints({"damping": damping, "stiffness": stiffness, "q0": q0}, n, block)
+        n = joint_count({"damping": damping, "stiffness": stiffness, "q0": q0}, n, block)
         self.add_input("q", n, unit="rad", description="joint angles")
         self.add_input("qd", n, unit="rad/s", description="joint velocities")
         self.add_output("tau_ext", n, unit="N m",
@@ -244,8 +223,8 @@ class JointMassDampingStiffness(_PassiveCoefficients, Function):
         super().__init__(name)
         block = self.name
         model = check_model(model, block)
-        n = _infer_joints({"mass": mass, "damping": damping, "stiffness": stiffness, "q0": q0},
-                          model.n, block, "model")
+        n = joint_count({"mass": mass, "damping": damping, "stiffness": stiffness, "q0": q0},
+                        model.n, block, n_from="model")
         self.add_input("q", n, unit="rad", description="joint angles")
         self.add_input("qd", n, unit="rad/s", description="joint velocities")
         self.add_input("tau", n, unit="N m", description="the robot's actuator torque")

@@ -17,6 +17,7 @@ second kind turns it into the first with
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -24,10 +25,12 @@ import numpy as np
 from .errors import BlockError
 
 __all__ = [
+    "DEFAULT_JOINTS",
     "SYMMETRY_TOLERANCE",
     "finite_parameter",
     "finite_scalar",
     "format_eigenvalues",
+    "joint_count",
     "nonnegative_scalar",
     "policy_gain",
     "positive_definite",
@@ -402,3 +405,51 @@ def check_weight(arr: np.ndarray, what: str, *, definite: bool) -> np.ndarray:
         raise ValueError(f"{what} must be positive semidefinite; its smallest eigenvalue is "
                          f"{lowest:.6g} ({what} = {arr.tolist()})")
     return arr
+
+
+#: Joints assumed when every joint parameter of a *block* is a scalar and no
+#: ``n`` or arm model says otherwise: the paper's two-link arm.
+DEFAULT_JOINTS = 2
+
+
+def joint_count(values: Mapping[str, Any], n: Any = None, block: str | None = None, *,
+                default: int = DEFAULT_JOINTS, n_from: str = "n") -> int:
+    """The number of joints the shapes of ``values`` imply: the one rule of the toolbox.
+
+    A vector of ``n`` (one entry per joint) or an ``n x n`` matrix implies
+    ``n``; a scalar implies nothing (it is broadcast); another shape is
+    refused.  ``n``, when given (``n_from`` names where it came from, e.g. an
+    arm model), must agree with every implied count.  With every value a
+    scalar and no ``n``: ``default`` (blocks: :data:`DEFAULT_JOINTS`, the
+    paper's arm; a study of one scalar system passes 1).  Disagreements raise
+    :class:`BlockError` naming the block (``ValueError`` without one) and every
+    count.
+
+    Examples
+    --------
+    >>> joint_count({"damping": [0.1, 0.2], "stiffness": 3.0})
+    2
+    >>> joint_count({"damping": 0.1}, default=1)
+    1
+    >>> joint_count({"mass": [[1.0, 0.0], [0.0, 1.0]]}, n=3)
+    Traceback (most recent call last):
+    ...
+    ValueError: the parameters imply different numbers of joints (n -> 3, mass -> 2)
+    """
+    found: dict[str, int] = {}
+    if n is not None:
+        found[n_from] = positive_integer(n, "n", block, reason="the number of joints")
+    for what, value in values.items():
+        if value is None:
+            continue
+        shape = np.shape(value)
+        if len(shape) == 1 or (len(shape) == 2 and shape[0] == shape[1]):
+            found[what] = shape[0]
+        elif len(shape) > 0:
+            raise _error(f"parameter '{what}' has shape {shape}: give a scalar, a vector of "
+                         "n (a diagonal) or an n x n matrix", block)
+    sizes = set(found.values())
+    if len(sizes) > 1:
+        text = ", ".join(f"{k} -> {v}" for k, v in found.items())
+        raise _error(f"the parameters imply different numbers of joints ({text})", block)
+    return sizes.pop() if sizes else int(default)
