@@ -50,9 +50,10 @@ failed run leaves no half-written file.
 **Errors.**  A user's mistake never shows a traceback.  Options are
 checked when they are parsed (``--t-final`` and ``--dt`` positive and
 finite, ``--dt`` at most ``--t-final``, ``--workers`` >= 1, ``--out`` not a
-file, ``--json`` not a folder, ``--set`` values readable), and every error
-that ends a command is one line on stderr, ``admittance <command>:
-<message>``, naming the file, key or option and the fix.  Exit codes:
+file, ``--json`` not a folder nor empty, ``--set`` values readable, not
+nested too deeply), and every error that ends a command is one line on
+stderr, ``admittance <command>: <message>``, naming the file, key or
+option and the fix.  Exit codes:
 
 * 0 -- done;
 * 1 -- the run failed: a study or simulation failed
@@ -173,6 +174,8 @@ def _parse_set(items: list[str]) -> dict[str, list]:
         # values are TOML literals (numbers, [lists], "strings"); nothing is executed
         try:
             grid[key.strip()] = tomllib.loads(f"v = [{values}]")["v"]
+        except RecursionError:  # tomllib recurses once per [ or { level
+            raise _UsageError(_too_deep(item)) from None
         except tomllib.TOMLDecodeError:
             if any(ch in values for ch in '[]"'):
                 raise _UsageError(f"cannot read the values of {item!r}: give "
@@ -192,6 +195,8 @@ def _literal(tomllib: Any, word: str, item: str) -> Any:
         value = tomllib.loads(f"v = {word}")["v"]
         if isinstance(value, (bool, int, float)) and "#" not in word:
             return value
+    except RecursionError:
+        raise _UsageError(_too_deep(item)) from None
     except tomllib.TOMLDecodeError:
         pass
     if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", word):
@@ -199,6 +204,12 @@ def _literal(tomllib: Any, word: str, item: str) -> Any:
     raise _UsageError(f"cannot read the value {word!r} of {item!r}: give "
                      "numbers, true/false, [lists], \"strings\" or bare words, separated "
                      "by commas")
+
+
+def _too_deep(item: str) -> str:
+    shown = item if len(item) <= 60 else item[:57] + "..."
+    return (f"cannot read the values of {shown!r}: they nest lists or tables too deeply; "
+            "give TOML literals separated by commas, e.g. 0.5,1,[1.0,2.0]")
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -357,8 +368,11 @@ def _folder(text: str) -> str:
 
 def _file(text: str) -> str:
     """An output file: anything but a folder (an existing file is overwritten)."""
-    if not text or os.path.isdir(text) or text.endswith(("/", os.sep)):
-        example = Path(text or ".") / "analysis.json"
+    if not text:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a file name; give one, e.g. "
+                                         "analysis.json")
+    if os.path.isdir(text) or text.endswith(("/", os.sep)):
+        example = Path(text) / "analysis.json"
         raise argparse.ArgumentTypeError(f"'{text}' is a folder; give a file name, e.g. "
                                          f"{example}")
     return text
