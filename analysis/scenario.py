@@ -196,9 +196,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "natural frequency of the filter that realizes the policy "
                          "u = -K xi as a reference q_r [rad/s], > 0, or 'auto': the "
                          "largest value up to 10 rad/s (the paper's scenario gets 10) that "
-                         "keeps the admittance loop stable under K0 and K* and the start-up "
-                         "reference acceleration within what the RBF M-network's "
-                         "adaptation holds at solver.dt (see admittance.analysis.preflight."
+                         "keeps the admittance loop stable under K0 and K* and, with the RBF "
+                         "inner loop, the networks' adaptation modes through every start-up "
+                         "and switch of the runs within RK4's stability region at solver.dt "
+                         "with a factor 1.25 to spare (see admittance.analysis.preflight."
                          "choose_bandwidth)"),
     },
     "inner_loop": {
