@@ -15,7 +15,8 @@
   read the same run: observer-matched filtering (the default) and raw.
 * :func:`admittance_loop` and :func:`gain_margin` -- the loop policy ->
   reference -> inner loop -> environment -> observer, linearized from the
-  blocks themselves, and its gain margin.
+  blocks themselves (:func:`~admittance.diagrams.linearize`), and its gain
+  margin.
 
 Examples
 --------
@@ -50,7 +51,7 @@ from admittance.blocks.adp_learner import ADPLearner, PolicyState
 from admittance.blocks.computed_torque import ComputedTorque
 from admittance.blocks.exploration import ExplorationNoise
 from admittance.blocks.observer import MomentumObserver
-from admittance.diagrams import Diagram, Engine, SimulationResult, simulate
+from admittance.diagrams import Diagram, SimulationResult, linearize, simulate
 
 from .adp import PolicyIterationResult, policy_iteration
 from .lqr import LQRSolution, as_matrix, environment_lqr
@@ -115,7 +116,7 @@ def environment_diagram(damping: Any, stiffness: Any, K0: Any, Q: Any, R: Any, *
     C_E, G_E = as_matrix(damping, n, "damping"), as_matrix(stiffness, n, "stiffness")
     d = Diagram("adp_environment")
     env = d.add(LinearSystem(-np.linalg.solve(C_E, G_E), -np.linalg.inv(C_E), np.eye(n),
-                             np.zeros((n, n)), name="env"))
+                             np.zeros((n, n)), scalar_ports=False, name="env"))
     offset = d.add(DesiredTrajectory.exosystem(0.0, np.broadcast_to(amplitude, (n,)), decay,
                                                name="offset"))
     xi = d.add(PolicyState(np.zeros(n), name="xi"))
@@ -386,18 +387,17 @@ def learn_in_contact(w_o: float = 200.0, *, Q: Any = 1.0, R: Any = 1.0, dt: floa
 
 def admittance_loop(K: Any, *, w_o: float = 200.0, model: ArmModel | None = None,
                     damping: Any = 0.01, stiffness: Any = 1.0, q0: Any = 0.3,
-                    bandwidth: float = 30.0, controller: Any = (10.0, 2.0),
-                    step: float = 1e-6) -> ct.StateSpace:
+                    bandwidth: float = 30.0, controller: Any = (10.0, 2.0)) -> ct.StateSpace:
     """The admittance loop opened at the admittance's ``tau_hat`` input, linearized.
 
     The diagram of :func:`contact_diagram` at rest at ``q = q_d = q0``
     (gravity held by the computed-torque controller), with the admittance's
-    ``tau_hat`` input driven by a constant ``tau_in`` instead of the
-    observer; the Jacobians of the scheduler's right-hand side and of the
-    observer's output with respect to the state and to ``tau_in`` are taken
-    by central differences of the real blocks.  Closing the loop is
-    ``tau_in = tau_hat`` (positive feedback: the sign of the policy is in
-    the model).
+    ``tau_hat`` input driven by a constant ``tau_in`` (zero) instead of the
+    observer, linearized by :func:`~admittance.diagrams.linearize` from the
+    input point ``tau_in.y`` to the observer's ``obs.tau_hat``: exact
+    Jacobians of the real blocks, through their CasADi trace.  Closing the
+    loop is ``tau_in = tau_hat`` (positive feedback: the sign of the policy
+    is in the model).
 
     Parameters
     ----------
@@ -405,13 +405,21 @@ def admittance_loop(K: Any, *, w_o: float = 200.0, model: ArmModel | None = None
         The policy gain the admittance realizes, ``(n, 2 n)``.
     w_o, model, damping, stiffness, q0, bandwidth, controller
         As in :func:`contact_diagram`.
-    step
-        Finite-difference step.
 
     Returns
     -------
     control.StateSpace
-        Inputs ``tau_in[j]``, outputs ``tau_hat[j]``.
+        Inputs ``tau_in:y[j]``, outputs ``obs:tau_hat[j]``, states named by
+        block (``robot.q[0]``, ..., ``obs.x[i]``, ``adm.x[i]``).
+
+    Examples
+    --------
+    >>> L = admittance_loop(paper_K0(1), model=ArmModel(ArmParameters(
+    ...     masses=[2.0], lengths=[0.2], com=[0.1], inertias=[0.027])))
+    >>> L.input_labels, L.output_labels, L.state_labels[:2]
+    (['tau_in:y[0]'], ['obs:tau_hat[0]'], ['robot.q[0]', 'robot.qd[0]'])
+    >>> round(gain_margin(L), 2)
+    22.18
     """
     model = ArmModel(ArmParameters.table1()) if model is None else model
     n = model.n
@@ -421,31 +429,7 @@ def admittance_loop(K: Any, *, w_o: float = 200.0, model: ArmModel | None = None
                         stiffness, bandwidth, controller)
     d.add(Constant(np.zeros(n), name="tau_in"))
     d.connect("tau_in.y", "adm.tau_hat")
-    built = d.build()
-    slot = built.signal_slot("obs.tau_hat")
-    x0 = Engine(built).initial_state(None)
-
-    def evaluate(x: np.ndarray, tau_in: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        engine = Engine(built, {"tau_in.value": tau_in})
-        dx = engine.rhs(0.0, x)
-        return dx, np.array(engine.signals[slot], dtype=float)
-
-    nx = x0.size
-    A, C = np.zeros((nx, nx)), np.zeros((n, nx))
-    B, D = np.zeros((nx, n)), np.zeros((n, n))
-    zero = np.zeros(n)
-    for i in range(nx):
-        e = np.zeros(nx)
-        e[i] = step
-        (fp, yp), (fm, ym) = evaluate(x0 + e, zero), evaluate(x0 - e, zero)
-        A[:, i], C[:, i] = (fp - fm) / (2 * step), (yp - ym) / (2 * step)
-    for j in range(n):
-        e = np.zeros(n)
-        e[j] = step
-        (fp, yp), (fm, ym) = evaluate(x0, e), evaluate(x0, -e)
-        B[:, j], D[:, j] = (fp - fm) / (2 * step), (yp - ym) / (2 * step)
-    return ct.ss(A, B, C, D, inputs=[f"tau_in[{j}]" for j in range(n)],
-                 outputs=[f"tau_hat[{j}]" for j in range(n)], name="admittance_loop")
+    return linearize(d, "tau_in.y", "obs.tau_hat")
 
 
 def gain_margin(loop: ct.StateSpace, *, k_max: float = 1e4, rtol: float = 1e-6) -> float:

@@ -70,15 +70,34 @@ class Diagram:
         self._name = check_name(name, "diagram name")
 
     # -- building -----------------------------------------------------------
-    def add(self, *blocks: Block | Diagram) -> Any:
-        """Add blocks (or diagrams); returns the block, or a tuple for several.
+    def add(self, *blocks: Any) -> Any:
+        """Add blocks (or diagrams, or python-control systems); returns the block, or a
+        tuple for several.
 
         A block without a name gets one from its class (``gain``, ``gain_1``, ...).
+        A python-control ``StateSpace``, ``TransferFunction`` or
+        ``NonlinearIOSystem`` becomes a block
+        (:func:`~admittance.blocks.state_space.control_block`): its signal
+        names are the port names, its name the block's name, and the block is
+        what is returned.
+
+        Examples
+        --------
+        >>> import control as ct
+        >>> d = Diagram("loop")
+        >>> d.add(ct.tf([2.0], [1.0, 3.0, 2.0], inputs="force", outputs="pos", name="plant"))
+        <LinearSystem 'plant': (force[]) -> (pos[])>
         """
+        if any(type(b).__module__.partition(".")[0] == "control" for b in blocks):
+            from admittance.blocks.state_space import control_block
+
+            blocks = tuple(control_block(b) if type(b).__module__.partition(".")[0]
+                           == "control" else b for b in blocks)
         for block in blocks:
             if not isinstance(block, (Block, Diagram)):
-                raise WiringError(f"diagram '{self.name}': can only add blocks and diagrams, "
-                                  f"got {type(block).__name__}")
+                raise WiringError(f"diagram '{self.name}': can only add blocks, diagrams and "
+                                  "python-control systems (StateSpace, TransferFunction, "
+                                  f"NonlinearIOSystem), got {type(block).__name__}")
             if any(b is block for b in self.blocks.values()):
                 raise WiringError(f"diagram '{self.name}': block '{block.name}' was added "
                                   "twice; create a second instance for a second copy")

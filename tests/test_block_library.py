@@ -95,7 +95,7 @@ def test_linear_system_from_matrices_and_from_python_control():
     C, D = np.array([[1.0, 0.0]]), np.array([[0.5]])
     ls = LinearSystem(A, B, C, D, initial=[1.0, 0.0])
     assert ls.outputs["y"].feedthrough is None  # D != 0: feeds through
-    ev = evaluate_block(ls, inputs={"u": [2.0]})
+    ev = evaluate_block(ls, inputs={"u": 2.0})  # SISO: scalar ports (issue 15)
     np.testing.assert_allclose(ev["y"], [1.0 + 1.0])
     np.testing.assert_allclose(ev.derivative, A @ [1.0, 0.0] + B @ [2.0])
     from_ct = LinearSystem(ct.ss(A, B, C, 0 * D))
@@ -113,11 +113,11 @@ def test_linear_system_step_response_matches_python_control():
     from admittance.diagrams import Diagram, simulate
 
     d = Diagram()
-    d.add(LinearSystem(sys, name="g"), Constant([1.0], name="one"))
+    d.add(LinearSystem(sys, name="g"), Constant(1.0, name="one"))
     d.connect("one.y", "g.u")
     res = simulate(d, 8.0, dt=1e-3)
     ref = ct.step_response(sys, T=res.t)
-    err = np.max(np.abs(res["g.y"][:, 0] - ref.outputs))
+    err = np.max(np.abs(res["g.y"] - ref.outputs))
     print(f"LinearSystem step vs control.step_response: {err:.1e}")
     assert err < 1e-9
 

@@ -76,8 +76,8 @@ def test_linear_diagram_matches_python_control_forced_response():
     plant_tf = ct.tf([1.0], [1.0, 0.6, 1.0])
     pi_tf = ct.tf([2.0, 1.5], [1.0, 0.0])
     d = Diagram("linear")
-    r = d.add(Sine([1.0], frequency=1.3, name="r"))
-    e = d.add(Sum("+-", shape=(1,), name="e"))
+    r = d.add(Sine(1.0, frequency=1.3, name="r"))
+    e = d.add(Sum("+-", name="e"))  # SISO LinearSystems have scalar ports (issue 15)
     pi = d.add(LinearSystem(pi_tf, name="pi"))
     plant = d.add(LinearSystem(plant_tf, name="plant"))
     d.connect(r.outputs.y, e.inputs.u0)
@@ -93,7 +93,7 @@ def test_linear_diagram_matches_python_control_forced_response():
     t_fine = np.linspace(0.0, 15.0, 150001)
     ref = ct.forced_response(closed, T=t_fine, U=np.sin(1.3 * t_fine)).outputs[::10]
     np.testing.assert_allclose(t_fine[::10], res.t, atol=1e-12)
-    err = np.max(np.abs(res["plant.y"][:, 0] - ref))
+    err = np.max(np.abs(res["plant.y"] - ref))
     print(f"linear loop vs control.forced_response: max error {err:.2e}")
     assert err < 2e-8
 
