@@ -59,6 +59,7 @@ __all__ = [
     "are_residual",
     "environment_lqr",
     "environment_matrices",
+    "plant_matrices",
     "policy_cost",
     "policy_value",
     "solve_lqr",
@@ -77,7 +78,53 @@ def as_matrix(value: Any, n: int, what: str) -> np.ndarray:
     return square_matrix(value, n, what)
 
 
+def plant_matrices(A: Any, B: Any = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` from two matrices or from a continuous-time python-control system.
+
+    The analysis functions that take plant matrices accept, in place of
+    ``A, B``, a ``control.StateSpace`` (or anything :func:`control.ss`
+    converts, e.g. a ``TransferFunction``) with ``B`` omitted or ``None``.
+
+    Raises
+    ------
+    ValueError
+        A system given together with ``B``, a discrete-time system, or
+        something that is neither a system nor a matrix.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> A, B = plant_matrices(ct.ss([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], 0))
+    >>> A.shape, B.ravel()
+    ((2, 2), array([0., 1.]))
+    """
+    if isinstance(A, ct.InputOutputSystem) or hasattr(A, "to_ss"):
+        if B is not None:
+            raise ValueError(f"A is a python-control {type(A).__name__}, which holds B too: "
+                             "pass it with B omitted (solve_lqr(sys, None, Q, R))")
+        try:
+            sys = ct.ss(A)
+        except Exception as exc:  # python-control raises several types here
+            raise ValueError(f"cannot take the plant matrices of a {type(A).__name__}: "
+                             f"{exc}") from exc
+        if sys.isdtime(strict=True):
+            raise ValueError(f"the system is discrete-time (dt = {sys.dt}); these functions "
+                             "are for continuous-time plants (convert with control.d2c, or "
+                             "use control.dlqr)")
+        return np.asarray(sys.A, dtype=float), np.asarray(sys.B, dtype=float)
+    if B is None:
+        raise ValueError("B is missing: give A and B, or a python-control StateSpace as A")
+    try:
+        A = np.atleast_2d(np.asarray(A, dtype=float))
+        B = np.atleast_2d(np.asarray(B, dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"A and B must be numeric matrices or A a python-control system "
+                         f"({exc})") from exc
+    return A, B
+
+
 def _system(A: Any, B: Any, Q: Any, R: Any) -> tuple[np.ndarray, ...]:
+    A, B = plant_matrices(A, B)
     A = np.atleast_2d(np.asarray(A, dtype=float))
     B = np.atleast_2d(np.asarray(B, dtype=float))
     m = A.shape[0]
@@ -149,7 +196,9 @@ def solve_lqr(A: Any, B: Any, Q: Any, R: Any) -> LQRSolution:
     Parameters
     ----------
     A, B
-        System ``x' = A x + B u``, ``m x m`` and ``m x r``.
+        System ``x' = A x + B u``, ``m x m`` and ``m x r``; or a
+        continuous-time python-control ``StateSpace`` as ``A`` and ``B =
+        None`` (:func:`plant_matrices`).
     Q
         State weight, symmetric positive semidefinite ``m x m`` (a scalar or
         vector is a multiple of ``I`` or a diagonal).
@@ -173,6 +222,10 @@ def solve_lqr(A: Any, B: Any, Q: Any, R: Any) -> LQRSolution:
     >>> import numpy as np
     >>> sol = solve_lqr([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], 1.0, 1.0)  # double integrator
     >>> sol.K.round(6)                                # [1, sqrt(3)]
+    array([[1.      , 1.732051]])
+    >>> import control as ct
+    >>> solve_lqr(ct.ss([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], 0),
+    ...           None, 1.0, 1.0).K.round(6)
     array([[1.      , 1.732051]])
     """
     A, B, Q, R = _system(A, B, Q, R)
