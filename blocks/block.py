@@ -252,6 +252,7 @@ _SIGNATURES: dict[str, dict[str, tuple[str, ...]]] = {
 _METHODS = ("output", "derivative", "update")
 # Zero-crossing events (optional methods of blocks with a continuous state).
 _CROSSING_SIGNATURES: dict[str, dict[str, tuple[str, ...]]] = {
+    "function": {"crossing": ("t", "u", "p", "xp")},  # only ends the step there
     "continuous": {"crossing": ("t", "x", "u", "p", "xp"),
                    "on_crossing": ("t", "x", "u", "p", "xp", "which")},
     "hybrid": {"crossing": ("t", "x", "xd", "u", "p", "xp"),
@@ -300,10 +301,12 @@ class Block:
             if getattr(cls, method, None) is not None:
                 _check_signature(cls, method, signature)
         for method in ("crossing", "on_crossing"):
-            if cls.category not in _CROSSING_SIGNATURES and getattr(cls, method, None):
+            allowed = _CROSSING_SIGNATURES.get(cls.category, {})
+            if method not in allowed and getattr(cls, method, None):
                 raise BlockDefinitionError(
                     f"{cls.__name__} is a {cls.category} block and may not define {method}(): "
-                    "zero-crossing events reset a continuous state (Continuous or Hybrid)")
+                    "zero crossings belong to Function blocks (located only), and to "
+                    "Continuous or Hybrid blocks (whose on_crossing may reset the state)")
         for method in _METHODS:
             impl = getattr(cls, method, None)
             defined = impl is not None and impl is not getattr(Block, method, None)
@@ -479,22 +482,24 @@ class Block:
         or ``"either"``).
 
         The block then defines ``crossing(t, x, u, p, xp)`` returning one value
-        per event (``(t, x, xd, u, p, xp)`` for a hybrid block), and
-        ``on_crossing(t, x, u, p, xp, which)`` returning the new state when
-        the events ``which`` (a tuple of indices) cross zero in their
-        direction (a hybrid block returns ``(x, xd)``).  The scheduler locates
-        each crossing in time (see :mod:`admittance.diagrams.simulator`); to
-        end the run there, raise :class:`~admittance.blocks.errors.StopSimulation`.
+        per event (``(t, u, p, xp)`` for a function block, ``(t, x, xd, u, p,
+        xp)`` for a hybrid one).  The scheduler locates each crossing in time
+        and ends the step there (see :mod:`admittance.diagrams.simulator`), so
+        a kink of the block's output (a contact that starts) costs the solver
+        no accuracy; the time is recorded in ``result.events``.  A continuous
+        or hybrid block may also define ``on_crossing(t, x, u, p, xp, which)``
+        returning the new state when the events ``which`` (a tuple of
+        indices) cross zero in their direction (a hybrid block returns ``(x,
+        xd)``); to end the run there, raise
+        :class:`~admittance.blocks.errors.StopSimulation`.
         """
         if self.category not in _CROSSING_SIGNATURES:
-            raise BlockError(f"a {self.category} block has no continuous state for a zero "
-                             "crossing to reset; use a Continuous or Hybrid block",
+            raise BlockError(f"a {self.category} block cannot declare zero crossings; use a "
+                             "Function, Continuous or Hybrid block", block=self.name)
+        if getattr(type(self), "crossing", None) is None:
+            raise BlockError(f"declares zero crossings but defines no crossing() "
+                             f"{_CROSSING_SIGNATURES[self.category]['crossing']}",
                              block=self.name)
-        for method in ("crossing", "on_crossing"):
-            if getattr(type(self), method, None) is None:
-                raise BlockError(f"declares zero crossings but defines no {method}() "
-                                 f"{_CROSSING_SIGNATURES[self.category][method]}",
-                                 block=self.name)
         bad = [d for d in directions if d not in CROSSING_DIRECTIONS]
         if not directions or bad:
             raise BlockError(f"zero-crossing directions must be some of "

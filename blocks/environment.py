@@ -348,6 +348,13 @@ class CartesianWall(Function):
         self.add_parameter("c", _scalar(c, "c", block, nonnegative=True))
         self.add_parameter("model", model)
         self.add_parameter("direction", np.eye(2)[self._axis] * self._side)
+        # contact starts and ends where the penetration crosses zero: located, so a
+        # fixed step lands on the kink of the force instead of straddling it
+        self.declare_zero_crossings("either")
+
+    def crossing(self, t, u, p, xp):
+        q = u[0]
+        return [self._side * (p.model.on(xp).kappa(q)[self._axis] - p.wall)]
 
     def output(self, t, u, p, xp):
         q, qd = u

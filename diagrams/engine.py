@@ -161,7 +161,7 @@ class Engine:
                                 if leaf.block.crossing_directions]
         self._crossing_steps = [
             (leaf, _KIND[leaf.block.category], _gatherer(leaf.input_slots),
-             self.params[leaf.index], self.state_slices[leaf.name],
+             self.params[leaf.index], self.state_slices.get(leaf.name),
              self._dindex.get(leaf.index)) for leaf in self.crossing_leaves]
         self._checked: Plan | None = None
         self._last: tuple[list | None, float | None] = (None, None)
@@ -396,11 +396,14 @@ class Engine:
         values = []
         for leaf, kind, gather, p, sl, dk in self._crossing_steps:
             b = leaf.block
-            xc = x[sl].reshape(b.state_shape)
             u = gather(s)
             try:
-                g = b.crossing(t, xc, u, p, np) if kind == 2 else \
-                    b.crossing(t, xc, self.xd[dk], u, p, np)
+                if kind == 1:  # a function block: the crossing only ends the step
+                    g = b.crossing(t, u, p, np)
+                else:
+                    xc = x[sl].reshape(b.state_shape)
+                    g = b.crossing(t, xc, u, p, np) if kind == 2 else \
+                        b.crossing(t, xc, self.xd[dk], u, p, np)
             except (AdmittanceError, _Stop):
                 raise
             except Exception as exc:
@@ -423,6 +426,8 @@ class Engine:
         for k, which in sorted(hits.items()):
             leaf, kind, gather, p, sl, dk = self._crossing_steps[k]
             b = leaf.block
+            if getattr(b, "on_crossing", None) is None:  # located and recorded only
+                continue
             xc = x[sl].reshape(b.state_shape)
             u = gather(s)
             try:

@@ -416,7 +416,10 @@ def _reset_at_crossing(engine: Engine, log: RunLog, watch: _Watch, tau: float,
     for k in hits:
         log.events.setdefault(engine.crossing_leaves[k].name, []).append(tau)
     engine.outputs(tau, x)
-    return x, engine.crossings(tau, x)
+    g = engine.crossings(tau, x)
+    for k, which in hits.items():  # the events that crossed start the next step at zero:
+        g[k][list(which)] = 0.0     # leaving zero is no crossing, so none is found twice
+    return x, g
 
 
 def run_rk4_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,

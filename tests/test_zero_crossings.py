@@ -19,6 +19,7 @@ from admittance.blocks import (
     Function,
     Gain,
     Integrator,
+    Source,
     StopSimulation,
 )
 from admittance.diagrams import Diagram, simulate
@@ -142,11 +143,18 @@ def test_bad_declarations_are_refused():
     with pytest.raises(BlockError, match="needs a reset direction"):
         Integrator(external_initial=True)
     with pytest.raises(BlockDefinitionError, match="may not define crossing"):
-        class Static(Function):
+        class Clock(Source):
+            def output(self, t, p, xp):
+                return t
+
+            def crossing(self, t, p, xp):
+                return t - 1.0
+    with pytest.raises(BlockDefinitionError, match="may not define on_crossing"):
+        class Reset(Function):
             def output(self, t, u, p, xp):
                 return u[0]
 
-            def crossing(self, t, u, p, xp):
+            def on_crossing(self, t, u, p, xp, which):
                 return u[0]
 
     class NoHandler(Continuous):
@@ -164,3 +172,36 @@ def test_bad_declarations_are_refused():
 
     with pytest.raises(BlockError, match="defines no crossing"):
         NoHandler()
+
+
+def test_an_arm_falling_on_a_wall_contact_times_and_energy():
+    """Contact onset and release are located: RK4 at 1 ms agrees with DOP853 at
+    rtol 1e-12, and energy (arm + wall spring) holds to 1e-7 of the largest kinetic
+    energy on RK4 (without locating the kinks it was about 1e-4)."""
+    from admittance.blocks import ArmModel, ArmParameters, CartesianWall, Robot
+
+    arm = ArmModel(ArmParameters.table1())
+    k, floor = 2000.0, -0.25
+
+    def diagram() -> Diagram:
+        d = Diagram("floor")
+        d.add(Robot(arm, q0=[0.0, 0.0], name="robot"),
+              CartesianWall(floor, k, 0.0, model=arm, side=-1, name="floor"))
+        d.fix_input("robot.tau", np.zeros(2))
+        d.connect("robot.q", "floor.q")
+        d.connect("robot.qd", "floor.qd")
+        d.connect("floor.tau_ext", "robot.tau_ext")
+        return d
+
+    rk4 = simulate(diagram(), 1.0, dt=1e-3)
+    ref = simulate(diagram(), 1.0, solver="adaptive", method="DOP853", rtol=1e-12, atol=1e-14)
+    a, b = rk4.events["floor"], ref.events["floor"]
+    assert len(a) == len(b) >= 4
+    assert abs(a[0] - b[0]) < 1e-9  # the onset (measured: 2.4e-12 s)
+    # later crossings carry RK4's O(h^4) global error of the stiff contact (1.3e-9 s)
+    assert np.max(np.abs(a - b)) < 1e-8, np.abs(a - b)
+    q, qd, y = rk4["robot.q"], rk4["robot.qd"], rk4["robot.x"][:, 1]
+    energy = np.array([arm.energy(u, v) for u, v in zip(q, qd)]) \
+        + 0.5 * k * np.maximum(floor - y, 0.0) ** 2
+    kinetic = max(arm.kinetic_energy(u, v) for u, v in zip(q, qd))
+    assert np.abs(energy - energy[0]).max() < 1e-7 * kinetic
