@@ -422,3 +422,32 @@ def test_linearize_is_quick_on_the_fig2_diagram():
     elapsed = time.perf_counter() - start
     print(f"Fig. 2 (computed torque): {L.nstates} states linearized in {elapsed:.2f} s")
     assert L.nstates == len(state_names(d)) and elapsed < 10.0
+
+
+def test_analyze_margins_are_python_controls_on_the_linearized_loop():
+    from admittance.analysis.analyze import loop_margins, scenario_admittance_loop
+    from admittance.analysis.scenario import default_scenario
+
+    s = default_scenario()
+    K = np.array([[-0.414214, 0.0, 0.702142, 0.0], [0.0, -0.414214, 0.0, 0.702142]])
+    L = scenario_admittance_loop(s, K)
+    m = loop_margins(L, "K*")
+    # joint 1 with joint 2's loop closed, by hand
+    closed = ct.feedback(L, np.diag([0.0, 1.0]), sign=1)
+    gm, pm, _, wpc, wgc, _ = ct.stability_margins(-ct.ss(closed.A, closed.B[:, [0]],
+                                                          closed.C[[0], :], closed.D[0, 0]))
+    print(f"K*: gain margin {m.gain_margin}, phase margin {m.phase_margin} deg, uniform "
+          f"{m.uniform_gain_margin:.4g}")
+    assert m.gain_margin[0] == pytest.approx(gm, rel=1e-9)
+    assert m.phase_margin[0] == pytest.approx(pm, rel=1e-9)
+    assert m.phase_crossover[0] == pytest.approx(wpc, rel=1e-9)
+    assert m.gain_crossover[0] == pytest.approx(wgc, rel=1e-9)
+    # the two-joint uniform margin is the smaller of the one-at-a-time ones here (decoupled
+    # enough), and a time-domain factor above it destabilizes: eigenvalues of the closed loop
+    assert m.uniform_gain_margin == pytest.approx(min(m.gain_margin), rel=1e-2)
+    k = 1.01 * m.uniform_gain_margin
+    A = L.A + k * L.B @ np.linalg.solve(np.eye(2) - k * L.D, L.C)
+    assert np.max(np.linalg.eigvals(A).real) > 0
+    lines = m.lines()
+    assert lines[0].startswith("K*, joint 1: gain margin ") and "phase margin" in lines[0]
+    assert m.as_dict()["policy"] == "K*"
