@@ -8,7 +8,9 @@ the shortened study (:func:`admittance.analysis.reproduce.quick_scenario`:
 learning run with the ``K*`` reference, and tracking) with every numerical
 setting left at its default.  Prints one line per point and the pass fraction
 (ran, and ``||K - K*||_F < 1e-6`` against python-control), the worst error and
-the wall time.
+the wall time.  Each line also gives the automatic admittance bandwidth and the
+smallest RK4 factor of the RBF adaptation over the runs' transients
+(:func:`admittance.analysis.preflight.adaptation_factor`; "auto" keeps it >= 1.25).
 
     python tests/benchmarks/random_scenarios.py --points 50 --seed 1
 """
@@ -22,7 +24,7 @@ import warnings
 
 import numpy as np
 
-from admittance.analysis.preflight import resolve_numerics
+from admittance.analysis.preflight import adaptation_factor, resolve_numerics
 from admittance.analysis.reproduce import quick_scenario, run_learning, run_tracking
 from admittance.analysis.scenario import ScenarioError, parse_scenario
 
@@ -51,8 +53,9 @@ def run_point(data: dict) -> dict:
     out: dict = {"joints": len(data["environment"]["rest"])}
     start = time.perf_counter()
     try:
-        s = quick_scenario(parse_scenario(data))
-        out["bandwidth"] = resolve_numerics(s).get("admittance.bandwidth")
+        s = resolve_numerics(quick_scenario(parse_scenario(data)))
+        out["bandwidth"] = s.get("admittance.bandwidth")
+        out["factor"] = adaptation_factor(s, out["bandwidth"])[0]
         study = run_learning(s, s.q_list()[0])
         out["K_error"] = study.K_error
         out["residual"] = max(study.residual)
@@ -82,7 +85,8 @@ def main() -> None:
         status = (f"||K - K*|| = {rec['K_error']:.2e}" if "K_error" in rec
                   else rec.get("refused") or rec.get("failed"))
         print(f"[{i + 1}/{args.points}] {rec['joints']} joints, w = "
-              f"{rec.get('bandwidth', float('nan')):.3g} rad/s: {status} ({rec['wall']:.1f} s)",
+              f"{rec.get('bandwidth', float('nan')):.3g} rad/s (RK4 factor "
+              f"{rec.get('factor', float('nan')):.3g}): {status} ({rec['wall']:.1f} s)",
               flush=True)
     ok = [r for r in records if r.get("K_error", np.inf) < 1e-6]
     errors = [r["K_error"] for r in records if "K_error" in r]
