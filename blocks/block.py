@@ -124,12 +124,16 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 def as_shape(shape: Any, what: str = "shape") -> tuple[int, ...]:
     """Normalise a shape: ``()`` scalar, ``n`` or ``(n,)`` vector, ``(n, m)`` matrix."""
-    if isinstance(shape, (int, np.integer)):
+    if isinstance(shape, (int, np.integer)) and not isinstance(shape, bool):
         shape = (int(shape),)
     try:
-        out = tuple(int(s) for s in shape)
-    except TypeError as exc:
-        raise BlockError(f"{what} must be an int or a tuple of ints, got {shape!r}") from exc
+        sizes = tuple(shape)
+    except TypeError:
+        raise BlockError(f"{what} must be an int or a tuple of ints, got {shape!r}") from None
+    if isinstance(shape, str) or not all(
+            isinstance(s, (int, np.integer)) and not isinstance(s, bool) for s in sizes):
+        raise BlockError(f"{what} must be an int or a tuple of ints, got {shape!r}")
+    out = tuple(int(s) for s in sizes)
     if any(s < 1 for s in out):
         raise BlockError(f"{what} must have positive sizes, got {out}")
     return out
@@ -415,7 +419,12 @@ class Block:
         old = self.params[name]
         if not isinstance(old, np.ndarray):
             return value
-        arr = np.asarray(value, dtype=float)
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise BlockError(f"parameter '{name}' must be a number or a rectangular array of "
+                             f"numbers (shape {old.shape}), got {value!r}",
+                             block=self.name) from None
         if arr.shape != old.shape:
             try:
                 arr = np.broadcast_to(arr, old.shape).copy()
@@ -514,7 +523,11 @@ class Block:
             raise BlockError("port declared twice", block=self.name, port=name)
 
     def _value_of_shape(self, value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
-        arr = np.asarray(value, dtype=float)
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise BlockError(f"{what} must be a number or a rectangular array of numbers of "
+                             f"shape {shape}, got {value!r}", block=self.name) from None
         if arr.shape != shape:
             try:
                 arr = np.broadcast_to(arr, shape).copy()

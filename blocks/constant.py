@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from .block import Source
+from .validation import real_array
 
 __all__ = ["Constant"]
 
@@ -32,7 +31,7 @@ class Constant(Source):
 
     def __init__(self, value: Any, *, unit: str | None = None, name: str | None = None):
         super().__init__(name)
-        value = np.asarray(value, dtype=float)
+        value = real_array(value, "value", self.name)
         self.add_output("y", value.shape, unit=unit, description="the constant")
         self.add_parameter("value", value)
 

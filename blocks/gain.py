@@ -6,8 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from .block import Function
+from .block import Function, as_shape
 from .errors import BlockError
+from .validation import real_array
 
 __all__ = ["Gain"]
 
@@ -41,7 +42,7 @@ class Gain(Function):
                  unit_in: str | None = None, unit_out: str | None = None,
                  name: str | None = None):
         super().__init__(name)
-        k = np.asarray(k, dtype=float)
+        k = real_array(k, "k", self.name)
         self.matrix = bool(matrix and k.ndim == 2)
         if self.matrix:
             if shape is not None and tuple(np.atleast_1d(shape)) != (k.shape[1],):
@@ -49,9 +50,9 @@ class Gain(Function):
                                  f"({k.shape[1]},), not {shape}", block=self.name)
             shape_in, shape_out = (k.shape[1],), (k.shape[0],)
         else:
-            shape_in = k.shape if shape is None else shape
+            shape_in = k.shape if shape is None else as_shape(shape, "shape of input 'u'")
             try:
-                shape_out = np.broadcast_shapes(k.shape, np.shape(np.empty(shape_in)))
+                shape_out = np.broadcast_shapes(k.shape, shape_in)
             except ValueError:
                 raise BlockError(f"gain of shape {k.shape} does not broadcast with inputs "
                                  f"of shape {shape_in}", block=self.name) from None

@@ -8,6 +8,7 @@ import numpy as np
 
 from .block import Function
 from .errors import BlockError
+from .validation import broadcast_parameters, real_array
 
 __all__ = ["Saturation"]
 
@@ -34,8 +35,13 @@ class Saturation(Function):
         super().__init__(name)
         self.add_input("u", shape, unit=unit)
         port = self.add_output("y", shape, unit=unit)
-        lower = np.broadcast_to(np.asarray(lower, dtype=float), port.shape).copy()
-        upper = np.broadcast_to(np.asarray(upper, dtype=float), port.shape).copy()
+        limits = {"lower": real_array(lower, "lower", self.name, finite=False),
+                  "upper": real_array(upper, "upper", self.name, finite=False),
+                  "shape": np.zeros(port.shape)}
+        lower, upper, _ = broadcast_parameters(limits, self.name)
+        if lower.shape != port.shape:
+            raise BlockError(f"limits of shape {lower.shape} do not fit the signal's shape "
+                             f"{port.shape}", block=self.name)
         if np.any(lower > upper):
             raise BlockError(f"lower limit {lower} exceeds upper limit {upper}", block=self.name)
         self.add_parameter("lower", lower)

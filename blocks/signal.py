@@ -9,7 +9,7 @@ import numpy as np
 
 from .block import Source
 from .errors import BlockError
-from .validation import finite_parameter
+from .validation import broadcast_parameters, finite_parameter, real_array
 
 __all__ = ["Signal", "Sine"]
 
@@ -36,8 +36,9 @@ class Sine(Source):
     def __init__(self, amplitude: Any = 1.0, frequency: Any = 1.0, phase: Any = 0.0,
                  bias: Any = 0.0, *, unit: str | None = None, name: str | None = None):
         super().__init__(name)
-        a, w, ph, b = np.broadcast_arrays(*(np.asarray(v, dtype=float)
-                                            for v in (amplitude, frequency, phase, bias)))
+        given = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "bias": bias}
+        a, w, ph, b = broadcast_parameters(
+            {k: real_array(v, k, self.name) for k, v in given.items()}, self.name)
         self.add_output("y", a.shape, unit=unit, description="sine wave")
         for key, value in zip(("amplitude", "frequency", "phase", "bias"), (a, w, ph, b)):
             self.add_parameter(key, value.copy())

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from .block import Source
+from .validation import broadcast_parameters, real_array
 
 __all__ = ["Step"]
 
@@ -41,7 +40,9 @@ class Step(Source):
     def __init__(self, time: float = 0.0, after: Any = 1.0, before: Any = 0.0, *,
                  unit: str | None = None, name: str | None = None):
         super().__init__(name)
-        after, before = np.broadcast_arrays(np.asarray(after, float), np.asarray(before, float))
+        after, before = broadcast_parameters({"after": real_array(after, "after", self.name),
+                                              "before": real_array(before, "before",
+                                                                   self.name)}, self.name)
         self.add_output("y", after.shape, unit=unit, description="step signal")
         self.add_parameter("time", float(time))
         self.add_parameter("after", after.copy())

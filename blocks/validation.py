@@ -27,6 +27,7 @@ from .errors import BlockError
 __all__ = [
     "DEFAULT_JOINTS",
     "SYMMETRY_TOLERANCE",
+    "broadcast_parameters",
     "finite_parameter",
     "finite_scalar",
     "format_eigenvalues",
@@ -37,6 +38,7 @@ __all__ = [
     "positive_integer",
     "positive_scalar",
     "positive_vector",
+    "real_array",
     "square_matrix",
     "symmetric_matrix",
 ]
@@ -453,3 +455,55 @@ def joint_count(values: Mapping[str, Any], n: Any = None, block: str | None = No
         text = ", ".join(f"{k} -> {v}" for k, v in found.items())
         raise _error(f"the parameters imply different numbers of joints ({text})", block)
     return sizes.pop() if sizes else int(default)
+
+
+def real_array(value: Any, what: str, block: str | None = None, *,
+               finite: bool = True) -> np.ndarray:
+    """``value`` as a float array: a scalar or a rectangular array of real numbers
+    (``finite=False`` lets ``+-inf`` through, e.g. for saturation limits).
+
+    Ragged lists, text and other objects numpy cannot read as numbers raise
+    :class:`BlockError` naming ``what`` (``ValueError`` without a block).
+
+    Examples
+    --------
+    >>> real_array([1, 2], "value")
+    array([1., 2.])
+    >>> real_array([1.0, [2.0, 3.0]], "value")
+    Traceback (most recent call last):
+    ...
+    ValueError: value must be a number or a rectangular array of numbers, got [1.0, [2.0, 3.0]]
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise _error(f"{_subject(what, block)} must be a number or a rectangular array of "
+                     f"numbers, got {_short(value)}", block) from None
+    bad = np.isnan(arr) if not finite else ~np.isfinite(arr)
+    if np.any(bad):
+        raise _error(f"{_subject(what, block)} has {'NaN' if not finite else 'non-finite'} "
+                     f"entries: {arr.tolist()}", block)
+    return arr
+
+
+def broadcast_parameters(values: Mapping[str, np.ndarray], block: str | None = None
+                         ) -> list[np.ndarray]:
+    """The arrays broadcast to one common shape (copies); a :class:`BlockError` naming
+    every shape if they do not broadcast.
+
+    Examples
+    --------
+    >>> [a.shape for a in broadcast_parameters({"after": np.ones(2), "before": np.zeros(())})]
+    [(2,), (2,)]
+    """
+    try:
+        return [a.copy() for a in np.broadcast_arrays(*values.values())]
+    except ValueError:
+        shapes = ", ".join(f"{k} {np.shape(v)}" for k, v in values.items())
+        raise _error(f"the parameters do not broadcast to one shape: {shapes}", block) \
+            from None
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."

@@ -209,7 +209,12 @@ class Diagram:
     def fix_input(self, destination: Port | str, value: Any) -> None:
         """Give an input a constant value instead of a wire."""
         dst = self._port(destination, "input")
-        value = np.asarray(value, dtype=float)
+        try:
+            value = np.array(value, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise WiringError(f"diagram '{self.name}': fixed value for {dst.full_name} must be "
+                              f"a number or a rectangular array of numbers of shape "
+                              f"{dst.shape}, got {value!r}") from None
         if value.shape != dst.shape:
             raise WiringError(f"diagram '{self.name}': fixed value for {dst.full_name} has "
                               f"shape {value.shape}, the port expects {dst.shape}")

@@ -528,8 +528,8 @@ class Engine:
         overrides = dict(overrides or {})
         for leaf in self.built.leaves:
             if leaf.name in self.state_slices:
-                value = overrides.pop(leaf.name, leaf.block.initial_state)
-                value = np.asarray(value, dtype=float)
+                value = _state_value(overrides.pop(leaf.name, leaf.block.initial_state),
+                                     "initial state", leaf.name)
                 if value.shape != leaf.block.state_shape:
                     raise BlockError(f"initial state has shape {value.shape}, the state is "
                                      f"{leaf.block.state_shape}", block=leaf.name)
@@ -545,7 +545,7 @@ class Engine:
             leaf = self.built.leaf(name)
             if leaf not in self.discrete_leaves:
                 raise BlockError("has no discrete state", block=name)
-            value = np.asarray(value, dtype=float)
+            value = _state_value(value, "initial discrete state", name)
             if value.shape != leaf.block.discrete_shape:
                 raise BlockError(f"initial discrete state has shape {value.shape}, declared "
                                  f"{leaf.block.discrete_shape}", block=name)
@@ -625,10 +625,24 @@ def _traced_failure(leaf: Leaf, method: str, t: Any, x: Any, u: tuple,
     return UntraceableBlockError(leaf.name, f"{method}() raised {type(exc).__name__}: {exc}")
 
 
+def _state_value(value: Any, what: str, block: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise BlockError(f"{what} must be a number or a rectangular array of numbers, got "
+                         f"{value!r}", block=block) from None
+    if not np.all(np.isfinite(arr)):
+        raise BlockError(f"{what} has non-finite entries: {arr.tolist()}", block=block)
+    return arr
+
+
 def _split_overrides(built: BuiltDiagram, params: Mapping[str, Any]) -> dict[str, dict]:
     names = {leaf.name for leaf in built.leaves}
     out: dict[str, dict] = {}
     for key, value in params.items():
+        if not isinstance(key, str):
+            raise BlockError(f"parameter override key {key!r} must be a string "
+                             "'block.param' (or a block name with a dict of parameters)")
         if key in names and isinstance(value, Mapping):
             out.setdefault(key, {}).update(value)
             continue

@@ -105,7 +105,12 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix="." + path.name, suffix=".tmp", dir=path.parent)
+    # "." + name + 8 random characters + ".tmp" must itself be a valid name (255 bytes
+    # on common file systems): shorten the copy of the name, not the name
+    stem = path.name
+    while len(stem.encode()) > 255 - 14:
+        stem = stem[:-1]
+    fd, name = tempfile.mkstemp(prefix="." + stem, suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     umask = os.umask(0)

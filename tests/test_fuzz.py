@@ -1106,70 +1106,45 @@ def _case(make, case_id: str, where: str, what: str = _NUMPY_ERROR,
 
 
 @pytest.mark.parametrize("make", [
-    _case(lambda: Constant(RAGGED), "Constant-ragged", "blocks/constant.py, Constant.__init__"),
-    _case(lambda: Gain(RAGGED), "Gain-ragged", "blocks/gain.py, Gain.__init__"),
-    _case(lambda: Step(0.0, after=RAGGED), "Step-ragged", "blocks/step.py, Step.__init__"),
-    _case(lambda: Sine(amplitude=RAGGED), "Sine-ragged", "blocks/signal.py, Sine.__init__"),
-    _case(lambda: Saturation(lower=RAGGED, shape=2), "Saturation-ragged",
-          "blocks/saturation.py, Saturation.__init__"),
-    _case(lambda: Integrator(2, initial=RAGGED), "Integrator-initial-ragged",
-          "blocks/block.py, Block._value_of_shape (from declare_state)"),
+    pytest.param(lambda: Constant(RAGGED), id="Constant-ragged"),
+    pytest.param(lambda: Gain(RAGGED), id="Gain-ragged"),
+    pytest.param(lambda: Step(0.0, after=RAGGED), id="Step-ragged"),
+    pytest.param(lambda: Sine(amplitude=RAGGED), id="Sine-ragged"),
+    pytest.param(lambda: Saturation(lower=RAGGED, shape=2), id="Saturation-ragged"),
+    pytest.param(lambda: Integrator(2, initial=RAGGED), id="Integrator-initial-ragged"),
     _case(lambda: LinearSystem([[0.0], [1.0, 2.0]], [[1.0], [1.0]], [[1.0, 0.0]], [[0.0]]),
           "LinearSystem-ragged-A", "blocks/state_space.py, LinearSystem.__init__"),
-    _case(lambda: Step(0.0, after=[1.0, 2.0], before=[0.0, 0.0, 0.0]),
-          "Step-after-before-do-not-broadcast", "blocks/step.py, Step.__init__",
-          "np.broadcast_arrays raises numpy's ValueError 'shape mismatch' for after (2,) and "
-          "before (3,)"),
-    _case(lambda: Sine(amplitude=[1.0, 1.0], frequency=[1.0, 2.0, 3.0]),
-          "Sine-amplitude-frequency-do-not-broadcast", "blocks/signal.py, Sine.__init__",
-          "np.broadcast_arrays raises numpy's ValueError 'shape mismatch' for amplitude (2,) "
-          "and frequency (3,)"),
-    _case(lambda: Saturation(lower=[-1.0, -1.0, -1.0], shape=2),
-          "Saturation-lower-does-not-broadcast", "blocks/saturation.py, Saturation.__init__",
-          "np.broadcast_to raises numpy's ValueError for lower (3,) and shape (2,)"),
-    _case(lambda: Saturation(upper=[1.0, 1.0, 1.0], shape=2),
-          "Saturation-upper-does-not-broadcast", "blocks/saturation.py, Saturation.__init__",
-          "np.broadcast_to raises numpy's ValueError for upper (3,) and shape (2,)"),
-    _case(lambda: Integrator(("a",)), "shape-of-text", "blocks/block.py, as_shape",
-          "int('a') raises ValueError 'invalid literal for int()'; only a TypeError becomes "
-          "the BlockError 'must be an int or a tuple of ints'"),
-    _case(lambda: Logger({"q": "x"}), "Logger-shape-of-text", "blocks/block.py, as_shape",
-          "int('x') raises ValueError 'invalid literal for int()'"),
-    _case(lambda: Integrator((math.nan,)), "shape-nan", "blocks/block.py, as_shape",
-          "int(nan) raises ValueError 'cannot convert float NaN to integer'"),
-    _case(lambda: Integrator((math.inf,)), "shape-inf", "blocks/block.py, as_shape",
-          "int(inf) raises OverflowError", OverflowError),
-    pytest.param(lambda: Integrator((2.5,)), id="shape-not-whole",
-                 marks=pytest.mark.xfail(strict=True, reason=(
-                     "bug in blocks/block.py, as_shape: int(2.5) truncates, so the shape "
-                     "(2.5,) is accepted as (2,) while the scalar 2.5 is refused"))),
-    _case(lambda: Gain(1.0, shape="ab"), "Gain-shape-of-text", "blocks/gain.py, Gain.__init__",
-          "np.empty(shape_in) raises TypeError for shape='ab' before the shape is checked "
-          "(add_input comes after)", TypeError),
-    _case(lambda: Gain(1.0, shape=(10**6, 10**6)), "Gain-huge-shape",
-          "blocks/gain.py, Gain.__init__",
-          "np.empty(shape_in) allocates an array of the input's shape (8 TB here) only to "
-          "compute the broadcast shape: MemoryError (np.broadcast_shapes on the shapes "
-          "allocates nothing; Gain(1.0, shape=(1000, 1000)) allocates 8 MB today)",
-          MemoryError),
-    _case(lambda: _fix(RAGGED), "fix_input-ragged", "diagrams/diagram.py, Diagram.fix_input",
-          _NUMPY.format(error="WiringError")),
-    _case(lambda: _fix("abc"), "fix_input-text", "diagrams/diagram.py, Diagram.fix_input",
-          _NUMPY.format(error="WiringError")),
-    _case(lambda: _wired(params={"k.k": "abc"}), "params-text",
-          "blocks/block.py, Block.check_parameter (simulate(params=...))"),
-    _case(lambda: _wired(initial_state={"i": RAGGED}), "initial_state-ragged",
-          "diagrams/engine.py, the initial_state overrides (simulate(initial_state=...))"),
-    _case(lambda: _wired(params={3: 1.0}), "params-key-not-text",
-          "diagrams/engine.py, the parameter overrides (simulate(params=...))",
-          "key.rpartition('.') raises AttributeError for a key that is not a string",
-          AttributeError),
+    pytest.param(lambda: Step(0.0, after=[1.0, 2.0], before=[0.0, 0.0, 0.0]),
+                 id="Step-after-before-do-not-broadcast"),
+    pytest.param(lambda: Sine(amplitude=[1.0, 1.0], frequency=[1.0, 2.0, 3.0]),
+                 id="Sine-amplitude-frequency-do-not-broadcast"),
+    pytest.param(lambda: Saturation(lower=[-1.0, -1.0, -1.0], shape=2),
+                 id="Saturation-lower-does-not-broadcast"),
+    pytest.param(lambda: Saturation(upper=[1.0, 1.0, 1.0], shape=2),
+                 id="Saturation-upper-does-not-broadcast"),
+    pytest.param(lambda: Integrator(("a",)), id="shape-of-text"),
+    pytest.param(lambda: Logger({"q": "x"}), id="Logger-shape-of-text"),
+    pytest.param(lambda: Integrator((math.nan,)), id="shape-nan"),
+    pytest.param(lambda: Integrator((math.inf,)), id="shape-inf"),
+    pytest.param(lambda: Integrator((2.5,)), id="shape-not-whole"),
+    pytest.param(lambda: Gain(1.0, shape="ab"), id="Gain-shape-of-text"),
+    pytest.param(lambda: _fix(RAGGED), id="fix_input-ragged"),
+    pytest.param(lambda: _fix("abc"), id="fix_input-text"),
+    pytest.param(lambda: _wired(params={"k.k": "abc"}), id="params-text"),
+    pytest.param(lambda: _wired(initial_state={"i": RAGGED}), id="initial_state-ragged"),
+    pytest.param(lambda: _wired(params={3: 1.0}), id="params-key-not-text"),
 ])
 def test_wrong_block_arguments_are_a_project_error(make):
     """Found by the wiring fuzz: each of these should be an AdmittanceError naming the block
     (or the port); the fuzz above keeps to the arguments that are already handled."""
     with pytest.raises(AdmittanceError):
         make()
+
+
+def test_a_huge_declared_gain_shape_allocates_nothing():
+    # found by the wiring fuzz: the broadcast shape was computed on np.empty(shape), 8 TB
+    gain = Gain(1.0, shape=(10**6, 10**6))
+    assert gain.inputs["u"].shape == gain.outputs["y"].shape == (10**6, 10**6)
 
 
 # =====================================================================================
@@ -1244,11 +1219,6 @@ def test_random_results_round_trip_exactly_under_any_file_name(res, name):
         assert_same_result(load_result(path), res)
 
 
-@pytest.mark.xfail(strict=True, raises=OSError, reason=(
-    "bug in diagrams/result.py, atomic_path: the temporary file is named '.' + name + "
-    "8 random characters + '.tmp', 13 bytes longer than the file itself, so a valid name of "
-    "243 to 255 bytes (here 244) fails with OSError 'File name too long' although the file "
-    "could be written"))
 @pytest.mark.parametrize("name", ["x" * 240, "\u00fc" * 120], ids=["ascii", "utf8"])
 def test_a_long_but_valid_file_name_can_be_saved(tmp_path, name):
     res = SimulationResult(np.arange(3.0), {"a.y": np.zeros(3)})
