@@ -91,12 +91,12 @@ def _operating_point(point: NumericPoint, x: Any, u: Any,
                      inputs: Sequence[SignalPoint]) -> tuple[np.ndarray, np.ndarray]:
     """``(x0, u0)`` from ``x`` (None, a dict by block, a vector or an
     ``OperatingPoint``) and ``u`` (the input points' values; default zeros)."""
+    nu = sum(p.size for p in inputs)
     if isinstance(x, ct.OperatingPoint):
-        if u is None:
+        if u is None and np.size(x.inputs):  # one found for other input points: u = 0
             u = x.inputs
         x = x.states
     x0 = _state(point.engine, x)
-    nu = sum(p.size for p in inputs)
     u0 = np.zeros(nu) if u is None else np.asarray(u, dtype=float).reshape(-1)
     if u0.shape != (nu,):
         raise BlockError(f"u has {u0.size} values; the input points "
@@ -198,7 +198,7 @@ def linearize(diagram: Diagram | BuiltDiagram, inputs: str | Sequence[str],
         The state: ``None`` (every block's initial state), a dict
         ``{block: state}`` overriding some, the whole vector, or a
         ``control.OperatingPoint`` (from :func:`find_operating_point`; its
-        inputs are then ``u``).
+        inputs, if it has any, are then ``u``).
     u
         Values of the input points at the operating point (default zeros).
     params
