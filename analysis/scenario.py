@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -78,14 +79,30 @@ def _number(lo: float | None = None, hi: float | None = None, *, strict_lo: bool
         if isinstance(value, bool) or not isinstance(value, (int, float)) or (
                 integer and not isinstance(value, int)):
             raise ScenarioError(key, f"must be {kind}, got {value!r}")
-        if not math.isfinite(value):
-            raise ScenarioError(key, f"must be finite, got {value!r}")
+        try:
+            finite = math.isfinite(value)
+        except OverflowError:  # an integer beyond the float range (TOML allows any)
+            finite = False
+        if not finite:
+            raise ScenarioError(key, f"must be finite, got {_brief(value)}")
         if lo is not None and (value <= lo if strict_lo else value < lo):
             raise ScenarioError(key, f"must be {'>' if strict_lo else '>='} {lo}, got {value!r}")
         if hi is not None and value > hi:
             raise ScenarioError(key, f"must be <= {hi}, got {value!r}")
         return int(value) if integer else float(value)
     return check
+
+
+#: The observer bandwidths the gain design holds to double precision: the range of
+#: admittance.blocks.observer.BANDWIDTH_RANGE, written out so that reading a
+#: scenario does not import the blocks (and CasADi); a test checks they agree.
+OBSERVER_BANDWIDTH_RANGE = (math.sqrt(sys.float_info.epsilon),
+                            1.0 / math.sqrt(sys.float_info.epsilon))
+
+
+def _brief(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} digits)"
 
 
 def _number_or_list(lo: float | None = None, *, strict_lo: bool = False,
@@ -186,7 +203,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "q0": Key([2.6, -2.6], _list(), "initial joint angles of the tracking study [rad]"),
     },
     "observer": {
-        "bandwidth": Key(200.0, _number(0.0, strict_lo=True),
+        "bandwidth": Key(200.0, _number(*OBSERVER_BANDWIDTH_RANGE),
                          "natural frequency w_o of the momentum observer's error dynamics "
                          "[rad/s], > 0 (lqe gain L1 = sqrt(2) w_o, L2 = -w_o^2; keep "
                          "w_o * solver.dt well below 1)"),
@@ -411,6 +428,8 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
                             "read") from None
     except OSError as exc:
         raise ScenarioError("<file>", f"{path} cannot be read: {exc.strerror}") from None
+    except ValueError:  # a NUL character in the path
+        raise ScenarioError("<file>", f"{path!r} is not a valid file name") from None
     try:
         return parse_scenario(data, str(path))
     except RecursionError:

@@ -60,6 +60,7 @@ import numpy as np
 
 from .block import Continuous, Discrete, Function, check_name
 from .errors import BlockError
+from .validation import real_array
 
 __all__ = [
     "DiscreteIOSystem",
@@ -145,9 +146,10 @@ class _Ports:
 
 def _matrices(A: Any, B: Any, C: Any, D: Any, block: str,
               allow_empty: bool = False) -> tuple[np.ndarray, ...]:
-    A = np.asarray(A, dtype=float)
+    A = real_array(A, "A", block)
     A = A.reshape(0, 0) if A.size == 0 and allow_empty else np.atleast_2d(A)
-    B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (B, C, D))
+    B, C, D = (np.atleast_2d(real_array(M, what, block))
+               for M, what in ((B, "B"), (C, "C"), (D, "D")))
     n = A.shape[0]
     if A.ndim != 2 or A.shape != (n, n) or (n == 0 and not allow_empty):
         raise BlockError(f"A must be square and non-empty, got shape {A.shape} "

@@ -413,11 +413,6 @@ def test_deeply_nested_tables_are_a_scenario_error(tmp_path, depth):
     assert info.value.key in ("<file>", "cost.R")
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError, reason=(
-    "bug in analysis/scenario.py, _number: math.isfinite(value) raises OverflowError "
-    "('int too large to convert to float') for an integer beyond the float range "
-    "(TOML files may hold any integer: tomllib reads 10**400 exactly) instead of a "
-    "ScenarioError naming the key; the CLI then reports it as an internal error (exit 1)"))
 @pytest.mark.parametrize("text", ["[cost]\nR = 1" + "0" * 400 + "\n",
                                   "[inner_loop]\nq_centres = -1" + "0" * 400 + "\n",
                                   "[environment]\nrest = [0.3, 1" + "0" * 400 + "]\n"],
@@ -425,14 +420,20 @@ def test_deeply_nested_tables_are_a_scenario_error(tmp_path, depth):
 def test_huge_integers_are_a_scenario_error(tmp_path, text):
     path = tmp_path / "huge.toml"
     path.write_text(text)
-    with pytest.raises(ScenarioError):
+    with pytest.raises(ScenarioError, match="must be finite|must be"):
         load_scenario(path)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "bug in analysis/scenario.py, load_scenario: open(path, 'rb') raises ValueError "
-    "('embedded null byte') for a path with a NUL character, which no except clause "
-    "turns into a ScenarioError (the command line cannot pass one, the Python API can)"))
+def test_the_scenario_bounds_the_observer_bandwidth_as_the_block_does():
+    from admittance.analysis.scenario import OBSERVER_BANDWIDTH_RANGE
+    from admittance.blocks.observer import BANDWIDTH_RANGE
+
+    assert OBSERVER_BANDWIDTH_RANGE == BANDWIDTH_RANGE
+    for value in (1e9, 1e-12):
+        with pytest.raises(ScenarioError, match="observer.bandwidth"):
+            parse_scenario({"observer": {"bandwidth": value}, "solver": {"method": "adaptive"}})
+
+
 def test_a_path_with_a_nul_byte_is_a_scenario_error(tmp_path):
     try:
         load_scenario(str(tmp_path / "a\0b.toml"))
@@ -1075,17 +1076,7 @@ def test_random_wiring_simulates_finitely_or_raises_a_project_error(plan):
         check_result(res)
 
 
-def _bug(where: str, what: str, raises: type[BaseException] = ValueError) -> Any:
-    return pytest.mark.xfail(strict=True, raises=raises, reason=f"bug in {where}: {what}")
-
-
 RAGGED = [1.0, [2.0, 3.0]]
-_NUMPY = ("np.asarray(..., dtype=float) raises numpy's ValueError ('inhomogeneous shape', "
-          "'could not convert string to float') instead of a {error} naming the block and "
-          "the argument")
-_NUMPY_ERROR = _NUMPY.format(error="BlockError")
-
-
 def _wired(**kwargs) -> Any:
     d = Diagram("d")
     d.add(Constant(1.0, name="c"), Gain(2.0, name="k"), Integrator(name="i"))
@@ -1100,11 +1091,6 @@ def _fix(value: Any) -> None:
     d.fix_input("i.u", value)
 
 
-def _case(make, case_id: str, where: str, what: str = _NUMPY_ERROR,
-          raises: type[BaseException] = ValueError) -> Any:
-    return pytest.param(make, id=case_id, marks=_bug(where, what, raises))
-
-
 @pytest.mark.parametrize("make", [
     pytest.param(lambda: Constant(RAGGED), id="Constant-ragged"),
     pytest.param(lambda: Gain(RAGGED), id="Gain-ragged"),
@@ -1112,8 +1098,8 @@ def _case(make, case_id: str, where: str, what: str = _NUMPY_ERROR,
     pytest.param(lambda: Sine(amplitude=RAGGED), id="Sine-ragged"),
     pytest.param(lambda: Saturation(lower=RAGGED, shape=2), id="Saturation-ragged"),
     pytest.param(lambda: Integrator(2, initial=RAGGED), id="Integrator-initial-ragged"),
-    _case(lambda: LinearSystem([[0.0], [1.0, 2.0]], [[1.0], [1.0]], [[1.0, 0.0]], [[0.0]]),
-          "LinearSystem-ragged-A", "blocks/state_space.py, LinearSystem.__init__"),
+    pytest.param(lambda: LinearSystem([[0.0], [1.0, 2.0]], [[1.0], [1.0]], [[1.0, 0.0]],
+                                      [[0.0]]), id="LinearSystem-ragged-A"),
     pytest.param(lambda: Step(0.0, after=[1.0, 2.0], before=[0.0, 0.0, 0.0]),
                  id="Step-after-before-do-not-broadcast"),
     pytest.param(lambda: Sine(amplitude=[1.0, 1.0], frequency=[1.0, 2.0, 3.0]),
