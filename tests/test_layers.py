@@ -1,0 +1,70 @@
+"""The layers run one way: blocks <- diagrams <- analysis (architecture page).
+
+Every ``import`` statement of the package is read, at module level and
+inside functions, relative ones resolved: ``admittance.blocks`` imports
+neither ``admittance.diagrams`` nor ``admittance.analysis``, and
+``admittance.diagrams`` does not import ``admittance.analysis``.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = {"blocks": 0, "diagrams": 1, "analysis": 2}
+
+
+def imports_of(path: Path, package: str) -> list[tuple[int, str]]:
+    """``(line, absolute module)`` of every import in the file."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    here = ["admittance", package, *path.relative_to(ROOT / package).with_suffix("").parts]
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, alias.name) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = here[: len(here) - node.level]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module or ""
+            found.append((node.lineno, name))
+    return found
+
+
+FILES = [(package, path) for package in LAYERS
+         for path in sorted((ROOT / package).rglob("*.py"))]
+
+
+def test_every_layer_has_files():
+    assert {package for package, _ in FILES} == set(LAYERS)
+    assert len(FILES) > 30
+
+
+# The one known exception, left for the next step of the architecture issue: the
+# Fig. 2 wiring still fills in the paper's default scenario and resolves an automatic
+# admittance bandwidth (a study-level choice, analysis.preflight) when its caller did
+# not.  Listed here so that no other upward import can appear, and so that this test
+# fails (and the entry must go) once the wiring takes both from its caller.
+KNOWN_UPWARD = {"diagrams/fig2.py": {"admittance.analysis.scenario",
+                                     "admittance.analysis.preflight"}}
+
+
+@pytest.mark.parametrize("package, path", FILES,
+                         ids=[f"{p}/{f.relative_to(ROOT / p)}" for p, f in FILES])
+def test_imports_run_downwards(package, path):
+    wrong, known = [], set()
+    rel = str(path.relative_to(ROOT))
+    for line, module in imports_of(path, package):
+        parts = module.split(".")
+        if len(parts) >= 2 and parts[0] == "admittance" and parts[1] in LAYERS:
+            if LAYERS[parts[1]] > LAYERS[package]:
+                if module in KNOWN_UPWARD.get(rel, ()):
+                    known.add(module)
+                else:
+                    wrong.append(f"{rel}:{line} imports {module}")
+    assert not wrong, "\n".join(wrong)
+    assert known == KNOWN_UPWARD.get(rel, set()), f"{rel}: remove it from KNOWN_UPWARD"
