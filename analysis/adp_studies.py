@@ -2,7 +2,7 @@
 
 * :func:`learn_environment` -- Algorithm 1 on the environment alone (Section
   IV-A): the environment ``C_E q~' + G_E q~ = -u`` (``u`` the torque the
-  environment applies to the robot; design notes, section 1) is a
+  environment applies to the robot; :doc:`/paper`, section 1) is a
   :class:`~admittance.blocks.LinearSystem`, the behaviour policy is
   ``u = -K0 xi + phi`` and :class:`~admittance.blocks.adp_learner.ADPLearner`
   collects the data and learns.  One joint or ``n``, decoupled (learned

@@ -259,7 +259,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "k = 1..8 (eq. 70), > 0"),
         "matched": Key(True, _boolean,
                        "filter the learner's data through the observer's own transfer "
-                       "function (removes the observer-lag error of notes section 8)"),
+                       "function (removes the observer-lag error of docs/paper.rst, section 8)"),
     },
     "solver": {
         "method": Key("rk4", _choice("rk4", "adaptive"), "integration method"),

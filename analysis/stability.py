@@ -3,7 +3,7 @@
 :func:`stability_report` collects, for one set of parameters,
 
 * the eigenvalues of the environment under the initial and the learned
-  admittance policy (``A - B K``, notes section 2);
+  admittance policy (``A - B K``, :doc:`/paper`, section 2);
 * the eigenvalues of the observer's error dynamics ``A_c - L C_c``
   (eqs. 18-23);
 * Property 1 (``M(q)`` symmetric positive definite) and Property 2

@@ -1,6 +1,6 @@
 """Admittance models: the reference trajectory ``q_r`` from ``q_d`` and the estimated torque.
 
-Sign convention (design notes, section 1): ``tau_hat`` estimates the
+Sign convention (:doc:`/paper`, section 1): ``tau_hat`` estimates the
 ``tau_ext`` of eq. (4), the torque the robot *spends on* the environment (a
 load, the output of the momentum observer), and ``u = -tau_hat`` is the
 torque the environment applies to the robot, the input of the ADP
@@ -19,7 +19,7 @@ all three) and ``q_r = q_d`` exactly when there is no contact::
   :meth:`Admittance.stiffness_only` constructor is the stiffness model of
   eq. (8), ``G_d delta = -tau_hat``, behind a critically damped filter.
 * :class:`PolicyAdmittance` -- the admittance whose static relation is a
-  policy ``u = -K xi`` (eq. 40, read as in the notes), with ``K`` an input
+  policy ``u = -K xi`` (eq. 40, read as in :doc:`/paper`, section 1), with ``K`` an input
   port that the ADP learner drives.
 """
 
@@ -295,7 +295,8 @@ class PolicyAdmittance(_DeviationModel):
     ``phi`` is the exploration input of the behaviour policy
     ``u = -K0 xi + phi`` (zero by default).  For the scalar environment
     ``K = R^-1 B^T P = -[P11, P12] / (R C_E)``, so the relation reads
-    ``u = (P11 q~ + P12 q~_d) / (R C_E)``, the design notes' eq. (40).
+    ``u = (P11 q~ + P12 q~_d) / (R C_E)``: eq. (40) with its factor ``B`` restored
+    (:doc:`/paper`, section 1).
 
     The static law cannot be realized as it stands (``q_r`` would jump with
     ``tau_hat`` and have no derivatives, and the loop through the
@@ -337,7 +338,7 @@ class PolicyAdmittance(_DeviationModel):
 
     Examples
     --------
-    The policy ``K*`` for ``Q = R = 1`` (notes, section 4) against the
+    The policy ``K*`` for ``Q = R = 1`` (:doc:`/paper`, section 4) against the
     environment ``G_E = 1`` at rest at ``q0 = 0.3``, with ``q_d = 0.5``: the
     arm settles where the spring's torque ``G_E q~`` is the policy's,
     ``q~ = K2 q~_d / (G_E - K1)``, and there the reference does not move.

@@ -21,7 +21,7 @@ invariant, so passing ``q~`` and ``q~_d`` through the same ``H`` gives
 signals that satisfy it *together with* ``tau_hat``:
 ``C_E (H q~)' + G_E (H q~) = H tau_ext = tau_hat``.  The lag cancels and
 the data are consistent; without it the learned ``K`` is off by about
-``0.9 / w_o`` per joint (design notes, section 8).  The learner does this by
+``0.9 / w_o`` per joint (:doc:`/paper`, section 8).  The learner does this by
 default whenever it is given the observer's gains; ``match_observer=False``
 keeps the raw path.
 

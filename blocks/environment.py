@@ -1,6 +1,6 @@
 """Environments the robot interacts with: joint-space and Cartesian contact models.
 
-Sign convention (paper eq. 4, read as in the design notes, section 1)::
+Sign convention (paper eq. 4, read as in :doc:`/paper`, section 1)::
 
     M(q) qdd + C(q, qd) qd + G(q) + tau_ext = tau
 

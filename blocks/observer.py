@@ -1,4 +1,5 @@
-"""Generalized-momentum observer of the interaction torque (paper eqs. 10-23; notes 1, 6).
+"""Generalized-momentum observer of the interaction torque (paper eqs. 10-23;
+:doc:`/paper`, sections 1 and 6).
 
 With ``p = M(q) qd`` (eq. 10) and ``Mdot = C + C^T`` (eq. 13), the dynamics
 (eq. 4) ``M qdd + C qd + G + tau_ext = tau`` become (eqs. 14, 16, 17)::

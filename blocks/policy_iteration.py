@@ -599,5 +599,5 @@ def _rank_message(rank: int, needed: int, l: int, m: int, r: int,
                  "(3 for two joints), whose offset amplitudes are not collinear: within one "
                  "episode q~_d "
                  "keeps its direction, so each episode adds one direction of q~_d q~_d^T "
-                 "(concatenate_data; design notes, section 8)")
+                 "(concatenate_data; docs/paper.rst, section 8)")
     return text + "."

@@ -1,6 +1,6 @@
 """The adaptive RBF neural-network inner loop of the paper (eqs. 41-60).
 
-Sliding variable (design notes, section 3: eq. 46 as printed has a sign
+Sliding variable (:doc:`/paper`, section 3: eq. 46 as printed has a sign
 slip that makes ``s = 0`` an unstable error dynamics)::
 
     e = q - q_r,   s = e_dot + Lambda e,   v = qr_dot - Lambda e,

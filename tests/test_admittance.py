@@ -9,7 +9,7 @@
 * The loop policy -> reference -> inner loop -> environment -> observer,
   linearized from the blocks, against a hand-built python-control model
   (one-link arm, SISO), and its gain margin on the Table I arm before and
-  after switching to ``K*`` (at least 2; notes, section 8: switching
+  after switching to ``K*`` (at least 2; docs/paper.rst, section 8: switching
   roughly halves it, 9 at ``w_o = 200``), confirmed in the time domain.
 """
 
@@ -41,7 +41,7 @@ C_E, G_E = 0.01, 1.0  # Section IV-A
 
 
 def _lqr_gain(Q, R=1.0, damping=C_E, stiffness=G_E, decay=1.0):
-    """K* from python-control directly (notes, sections 1-2)."""
+    """K* from python-control directly (docs/paper.rst, sections 1-2)."""
     A = np.array([[-stiffness / damping, 0.0], [0.0, -decay]])
     B = np.array([[-1.0 / damping], [0.0]])
     Qbar = Q * np.array([[1.0, -1.0], [-1.0, 1.0]])
@@ -248,7 +248,7 @@ def test_gain_margin_on_the_table1_arm_before_and_after_switching():
           + ", ".join(f"{k} {v:.2f}" for k, v in margins.items())
           + f"; K0 / K*(Q=1) = {ratio:.2f}")
     assert all(v >= 2.0 for v in margins.values())
-    # notes, section 8: switching to K* (Q = 1) roughly halves it, to about 9
+    # docs/paper.rst, section 8: switching to K* (Q = 1) roughly halves it, to about 9
     assert 7.0 < margins["K*(Q=1)"] < 12.0
     assert 1.5 < ratio < 3.5
 

@@ -43,7 +43,8 @@ from admittance.analysis.adp import (
 )
 from admittance.analysis.lqr import environment_lqr, environment_matrices
 
-K0_SCALAR = np.array([[-1.0, 0.1]])  # the paper's K0, used as u = -K0 xi + phi (notes, 1)
+# the paper's K0, used as u = -K0 xi + phi (docs/paper.rst, section 1)
+K0_SCALAR = np.array([[-1.0, 0.1]])
 TIMES = np.linspace(0.0, 2.0, 41)  # 40 intervals of 0.05 s
 
 

@@ -1,10 +1,10 @@
 """The ADP learner block on the environment alone and on the arm with the observer.
 
 References: python-control's ``lqr`` for ``K*`` (built here from ``C_E``,
-``G_E``, ``U`` by hand, notes sections 1-2), scipy-integrated data
+``G_E``, ``U`` by hand, docs/paper.rst, sections 1-2), scipy-integrated data
 (``linear_system_data``, DOP853 at rtol 1e-12) for the learner's rows,
 ``analysis.adp.exploration_noise`` for eq. (70), a scipy integration of
-``H(s)`` for the matched filter.  Numbers from the design notes (sections 5
+``H(s)`` for the matched filter.  Numbers from docs/paper.rst (sections 5
 and 8): on the environment alone ``||K - K*||`` about 3.5e-9 (Q = 1) and 8e-9
 (Q = 5) at RK4 0.5 ms, about 16 times more at 1 ms; one trajectory with
 ``n = 2`` coupled gives rank 12 of 18; with the observer the raw estimate

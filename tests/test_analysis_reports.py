@@ -38,7 +38,7 @@ def test_stability_report_of_the_paper_setting():
     sol = environment_lqr(0.01, 1.0, -1.0, 1.0, 1.0)
     rep = stability_report(K_learned=sol.K, n_joints=1)
     assert rep.stable
-    # K0 = [-1, 0.1] with u = -K0 xi: eigenvalues -200 and U = -1 (notes section 4)
+    # K0 = [-1, 0.1] with u = -K0 xi: eigenvalues -200 and U = -1 (docs/paper.rst, section 4)
     np.testing.assert_allclose(np.sort(rep.environment_initial.real), [-200.0, -1.0])
     np.testing.assert_allclose(np.sort(rep.environment_learned.real), np.sort(
         sol.eigenvalues.real))

@@ -1,11 +1,11 @@
-"""Tests of the model-based LQR of the environment (paper eqs. 27-40; notes, sections 1, 2, 4).
+"""Tests of the model-based LQR of the environment (paper eqs. 27-40; docs/paper.rst, sec. 1, 2, 4).
 
 Tolerances
 ----------
 * The scalar environment's ARE is solved here by hand (a quadratic for
   ``P11``, then linear equations for ``P12`` and ``P22``): the solver must
   agree to 1e-10 relative (Riccati solvers are accurate to ~1e-13 on this
-  well-conditioned 2 x 2 problem).  The paper-number table of the notes has
+  well-conditioned 2 x 2 problem).  The paper-number table of docs/paper.rst (section 4) has
   6-7 significant digits, so it is checked to 5e-7 absolute.
 * ARE residuals are rounding-level: below 1e-10 (the entries of ``A`` are
   ~100, of ``P`` ~0.1-1).
@@ -58,11 +58,11 @@ def test_paper_numbers(q, K_notes, P_notes):
     np.testing.assert_allclose(sol.P, P_ref, rtol=1e-10)
     np.testing.assert_allclose(sol.K.ravel(), K_notes, atol=5e-7)
     np.testing.assert_allclose([sol.P[0, 0], sol.P[0, 1], sol.P[1, 1]], P_notes, atol=5e-8)
-    # the paper's K1 (printed to 4 digits) is our K1 (notes, section 4)
+    # the paper's K1 (printed to 4 digits) is our K1 (docs/paper.rst, section 4)
     assert sol.K[0, 0] == pytest.approx({1.0: -0.4142, 5.0: -1.4495}[q], abs=5e-5)
     assert sol.residual < 1e-10
     assert are_residual(sol.A, sol.B, sol.Q, sol.R, sol.P) == sol.residual
-    # the structure the notes prescribe
+    # the structure docs/paper.rst prescribes (section 2)
     np.testing.assert_array_equal(sol.A, [[-100.0, 0.0], [0.0, -1.0]])
     np.testing.assert_array_equal(sol.B, [[-100.0], [0.0]])
     np.testing.assert_array_equal(sol.Q, q * np.array([[1.0, -1.0], [-1.0, 1.0]]))
@@ -115,7 +115,7 @@ def test_two_joints_against_scipy():
 
 def test_policy_cost_against_integration():
     sol = environment_lqr(C_E, G_E, U, 1.0, 1.0)
-    K0 = np.array([[-1.0, 0.1]])  # the paper's initial policy (notes, section 1)
+    K0 = np.array([[-1.0, 0.1]])  # the paper's initial policy (docs/paper.rst, section 1)
     x0 = np.array([0.0, 0.2])
 
     def integrated_cost(K):

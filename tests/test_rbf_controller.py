@@ -78,7 +78,7 @@ def random_point(ctrl, seed):
 
 
 def reference(ctrl, x, u):
-    """Eqs. (46), (48), (53), (60) entry by entry, with the sign of the design notes."""
+    """Eqs. (46), (48), (53), (60) entry by entry, with the sign of docs/paper.rst, section 3."""
     p = ctrl.params
     n, zq_l, zqd_l = 2, p["q_layer"], p["qd_layer"]
 

@@ -11,7 +11,7 @@ from admittance.analysis import reproduce_report
 from admittance.analysis.cli import main
 from admittance.analysis.scenario import ScenarioError, load_scenario, parse_scenario
 
-#: The LQR K* of notes section 4 (C_E = 0.01, G_E = 1, U = -1, R = 1), per joint.
+#: The LQR K* of docs/paper.rst, section 4 (C_E = 0.01, G_E = 1, U = -1, R = 1), per joint.
 NOTES_K = {1.0: [-0.414214, 0.702142], 5.0: [-1.449490, 2.032942]}
 
 
