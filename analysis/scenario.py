@@ -73,7 +73,7 @@ class Key:
 
 # -- validators: each returns the normalised value or raises ScenarioError ----
 def _number(lo: float | None = None, hi: float | None = None, *, strict_lo: bool = False,
-            integer: bool = False) -> Callable[[str, Any], Any]:
+            integer: bool = False, floor: float | None = None) -> Callable[[str, Any], Any]:
     def check(key: str, value: Any) -> Any:
         kind = "an integer" if integer else "a number"
         if isinstance(value, bool) or not isinstance(value, (int, float)) or (
@@ -88,7 +88,10 @@ def _number(lo: float | None = None, hi: float | None = None, *, strict_lo: bool
         if lo is not None and (value <= lo if strict_lo else value < lo):
             raise ScenarioError(key, f"must be {'>' if strict_lo else '>='} {lo}, got {value!r}")
         if hi is not None and value > hi:
-            raise ScenarioError(key, f"must be <= {hi}, got {value!r}")
+            raise ScenarioError(key, f"must be <= {hi:g}, got {value!r}")
+        if floor is not None and 0 < value < floor:
+            raise ScenarioError(key, f"must be >= {floor:g} (smaller values make the Riccati "
+                                f"equation singular in double precision), got {value!r}")
         return int(value) if integer else float(value)
     return check
 
@@ -106,8 +109,10 @@ def _brief(value: Any) -> str:
 
 
 def _number_or_list(lo: float | None = None, *, strict_lo: bool = False,
-                    min_len: int = 1, max_len: int | None = None) -> Callable[[str, Any], Any]:
-    scalar = _number(lo, strict_lo=strict_lo)
+                    min_len: int = 1, max_len: int | None = None,
+                    hi: float | None = None, floor: float | None = None
+                    ) -> Callable[[str, Any], Any]:
+    scalar = _number(lo, hi, strict_lo=strict_lo, floor=floor)
 
     def check(key: str, value: Any) -> Any:
         if isinstance(value, list):
@@ -173,11 +178,20 @@ def _decay(key: str, value: Any) -> Any:
     return value
 
 
+#: Bounds of the environment's and the cost's coefficients.  The learning and its
+#: LQR reference solve a Riccati equation in which damping, stiffness, Q and R meet
+#: in products and ratios; within 1e-9 to 1e9 each (a ratio of at most 1e18) double
+#: precision still solves it, beyond it the solvers return garbage or fail (a damping
+#: of 1e300 or an R of 1e-300 did), so such values are refused here, naming the key.
+COEFFICIENT_RANGE = (1e-9, 1e9)
+
 SCHEMA: dict[str, dict[str, Key]] = {
     "environment": {
-        "damping": Key(0.01, _number_or_list(0.0, strict_lo=True),
-                       "C_E of eq. 5 [N m s/rad], > 0 (it divides: B = -C_E^-1)"),
-        "stiffness": Key(1.0, _number_or_list(0.0), "G_E of eq. 5 [N m/rad], >= 0"),
+        "damping": Key(0.01, _number_or_list(0.0, strict_lo=True, floor=COEFFICIENT_RANGE[0],
+                                             hi=COEFFICIENT_RANGE[1]),
+                       "C_E of eq. 5 [N m s/rad], 1e-9 to 1e9 (it divides: B = -C_E^-1)"),
+        "stiffness": Key(1.0, _number_or_list(0.0, hi=COEFFICIENT_RANGE[1]),
+                         "G_E of eq. 5 [N m/rad], 0 to 1e9"),
         "rest": Key([0.3, 0.0], _list(), "q0, the environment's rest position per joint [rad]"),
     },
     "desired": {
@@ -188,9 +202,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "(the exosystem U = -decay)"),
     },
     "cost": {
-        "Q": Key([1.0, 5.0], _distinct(_number_or_list(0.0, strict_lo=True, max_len=100)),
-                 "state weight of eq. 9, > 0; a list runs one learning study per value"),
-        "R": Key(1.0, _number(0.0, strict_lo=True), "input weight of eq. 9, > 0"),
+        "Q": Key([1.0, 5.0], _distinct(_number_or_list(0.0, strict_lo=True, max_len=100,
+                                                       floor=COEFFICIENT_RANGE[0],
+                                                       hi=COEFFICIENT_RANGE[1])),
+                 "state weight of eq. 9, 1e-9 to 1e9; a list runs one learning study per "
+                 "value"),
+        "R": Key(1.0, _number(0.0, COEFFICIENT_RANGE[1], strict_lo=True,
+                              floor=COEFFICIENT_RANGE[0]), "input weight of eq. 9, 1e-9 to 1e9"),
     },
     "robot": {
         "masses": Key([2.0, 2.0], _list(lo=0.0), "link masses [kg] (Table I)"),

@@ -70,3 +70,18 @@ def test_schema_is_documented():
     text = describe_schema()
     for key in ("[environment]", "damping", "[cost]", "Q = [1.0, 5.0]"):
         assert key in text
+
+
+@pytest.mark.parametrize("section, key, value, match", [
+    ("environment", "stiffness", 1e308, "environment.stiffness': must be <= 1e\\+09"),
+    ("environment", "damping", 1e300, "environment.damping': must be <= 1e\\+09"),
+    ("environment", "damping", 1e-300, "environment.damping': must be >= 1e-09"),
+    ("cost", "R", 1e-300, "cost.R': must be >= 1e-09 .*singular"),
+    ("cost", "Q", [1.0, 1e12], "cost.Q\\[1\\]': must be <= 1e\\+09"),
+])
+def test_coefficients_beyond_what_the_riccati_solvers_hold_are_refused(section, key, value,
+                                                                        match):
+    # found by the hostile-input audit: these reached the LQR as a raw ValueError, a rank
+    # message or "R must be positive definite; its smallest eigenvalue is 1e-300"
+    with pytest.raises(ScenarioError, match=match):
+        parse_scenario({section: {key: value}})
