@@ -239,9 +239,11 @@ class ADPLearner(Hybrid):
     filtering) followed by the integrals over the current interval; the
     discrete state holds the rows, ``xi`` at the last boundary, the row
     count and the learned ``K`` (see :meth:`unpack`).  The observer's gains
-    are copied at construction (parameters ``L1``, ``L2``, ``A_tau`` of the
-    learner, for ``xi = [q~; q~_d]``): overriding the observer's gains in a
-    simulation needs the same override here.  The learning step
+    are the learner's parameters ``L1``, ``L2``, ``A_tau`` (for ``xi = [q~;
+    q~_d]``); given the observer block itself, they are linked to its gains
+    (:meth:`~admittance.blocks.block.Block.link_parameter`): overriding the
+    observer's gains in a run or a sweep carries over to the filter, and a
+    disagreeing override of the learner's is refused.  The learning step
     is an iterative least-squares solve at one event, so this block runs
     with numpy only.
 
@@ -328,6 +330,9 @@ class ADPLearner(Hybrid):
             if free_response:
                 nz = 2 * n
                 self.add_parameter("F", F)
+            if getattr(observer, "params", None) is not None:  # the observer block itself:
+                # its gains in a run (overrides included) are the filter's in that run
+                self._link_observer(observer, n, free_response)
         else:
             self._filtered = False
             if free_response:
@@ -605,6 +610,21 @@ class ADPLearner(Hybrid):
                      f"next_episode), or learn each joint separately (decoupled=True) when the "
                      f"environment is decoupled.")
         return text
+
+    def _link_observer(self, observer: Any, n: int, free_response: bool) -> None:
+        """Declare L1, L2, A_tau (and F) as following the observer block's gains."""
+        eye2, eye = np.eye(2), np.eye(n)
+
+        def doubled(gain: Any) -> np.ndarray:
+            return np.kron(eye2, np.broadcast_to(np.asarray(gain, dtype=float), (n, n)))
+
+        self.link_parameter("L1", observer, ("L1",), doubled)
+        self.link_parameter("L2", observer, ("L2",), doubled)
+        if "A_tau" in observer.params:
+            self.link_parameter("A_tau", observer, ("A_tau",), doubled)
+        if free_response and "A_tau" in observer.params:
+            self.link_parameter("F", observer, ("L1", "L2", "A_tau"),
+                                lambda L1, L2, A: np.block([[-L1, eye], [L2, A]]))
 
     def _numpy_only(self, xp: Any) -> None:
         if xp is not np:

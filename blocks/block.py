@@ -337,6 +337,7 @@ class Block:
         self.state_shape: tuple[int, ...] | None = None
         self.state_names: tuple[str, ...] = ()
         self.crossing_directions: tuple[str, ...] = ()
+        self.parameter_links: tuple[tuple[str, Block, tuple[str, ...], Any], ...] = ()
         self.initial_state: np.ndarray | None = None
         self.discrete_shape: tuple[int, ...] | None = None
         self.initial_discrete: np.ndarray | None = None
@@ -535,6 +536,26 @@ class Block:
                 raise BlockError(f"{what} has shape {arr.shape}, expected {shape}",
                                  block=self.name) from None
         return arr
+
+    def link_parameter(self, name: str, source: Block, source_params: tuple[str, ...],
+                       derive: Any) -> None:
+        """Declare that parameter ``name`` follows parameters of another block.
+
+        In every run of a diagram holding both blocks, ``name`` is
+        ``derive(*values)`` of ``source``'s parameters ``source_params`` as
+        that run sets them: an override of the source carries over, and an
+        override of ``name`` that disagrees with it is refused, naming both
+        (checked when the engine is made).  The ADP learner declares its
+        observer-matched filter's gains so (it filters with the observer's).
+        """
+        if name not in self.params:
+            raise BlockError(f"cannot link unknown parameter '{name}'", block=self.name)
+        missing = [k for k in source_params if k not in source.params]
+        if missing:
+            raise BlockError(f"cannot link '{name}' to parameters {missing} that block "
+                             f"'{source.name}' does not have", block=self.name)
+        self.parameter_links = (*self.parameter_links,
+                                (name, source, tuple(source_params), derive))
 
     def jump_times(self, p: Parameters) -> tuple[float, ...]:
         """Times at which an output of this block jumps (default: none).

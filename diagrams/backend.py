@@ -29,8 +29,15 @@ def _numeric_keys(built: BuiltDiagram, params: Any) -> tuple[str, ...] | None:
     """The override keys, sorted, when every overridden parameter is a numeric array
     (so that it can be a symbol); ``None`` otherwise."""
     keys = []
+    linked = {(id(source), k) for leaf in built.leaves
+              for _, source, names, _ in leaf.block.parameter_links for k in names}
     for key in params or {}:
         block, _, name = key.rpartition(".")
+        try:
+            if (id(built.leaf(block).block), name) in linked:
+                return None  # another block's parameter follows it: bake both as constants
+        except KeyError:
+            return None
         try:
             default = built.leaf(block).block.params.get(name)
         except KeyError:

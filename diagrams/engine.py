@@ -132,6 +132,7 @@ class Engine:
         overrides = _split_overrides(built, params or {})
         self.params = [block_parameters(leaf.block, overrides.get(leaf.name))
                        for leaf in built.leaves]
+        _apply_links(built, self.params, overrides)
         # continuous state layout
         self.state_slices: dict[str, slice] = {}
         offset = 0
@@ -623,6 +624,32 @@ def _traced_failure(leaf: Leaf, method: str, t: Any, x: Any, u: tuple,
     if isinstance(exc, UntraceableBlockError):
         return exc
     return UntraceableBlockError(leaf.name, f"{method}() raised {type(exc).__name__}: {exc}")
+
+
+def _apply_links(built: BuiltDiagram, params: list, overrides: dict[str, dict]) -> None:
+    """Derive every linked parameter from its source block's parameters of this run
+    (:meth:`~admittance.blocks.block.Block.link_parameter`); refuse an override of a
+    linked parameter that disagrees with its source."""
+    leaf_of = {id(leaf.block): leaf for leaf in built.leaves}
+    for leaf in built.leaves:
+        for name, source, names, derive in leaf.block.parameter_links:
+            src = leaf_of.get(id(source))
+            if src is None:  # the source is not in this diagram: nothing to follow
+                continue
+            expected = np.asarray(derive(*(params[src.index][k] for k in names)), dtype=float)
+            values = params[leaf.index].as_dict()
+            if name in overrides.get(leaf.name, {}):
+                given = np.asarray(values[name], dtype=float)
+                if given.shape != expected.shape or not np.allclose(given, expected,
+                                                                    rtol=1e-12, atol=0.0):
+                    raise BlockError(
+                        f"parameter '{name}' follows {', '.join(names)} of block "
+                        f"'{src.name}' ({expected.tolist()} in this run), but is overridden "
+                        f"with {given.tolist()}: override only '{src.name}' and it "
+                        "carries over", block=leaf.name)
+                continue
+            values[name] = expected
+            params[leaf.index] = type(params[leaf.index])(values)
 
 
 def _state_value(value: Any, what: str, block: str) -> np.ndarray:
