@@ -291,7 +291,8 @@ def _reproduce(args: argparse.Namespace) -> int:
         print(f"admittance reproduce: {_one_line(str(exc))}; no report was written to {out}",
               file=sys.stderr)
         return 1
-    wall = time.perf_counter() - start
+    # the span the report shows (the studies and the report): one wall time, page and terminal
+    wall = rep.results.get("meta", {}).get("wall_time_total", time.perf_counter() - start)
     for entry in rep.results["learning"]:
         print(f"Q = {entry['Q']:g}: ||K - K*|| = {entry['adp']['K_error']:.2e}, "
               f"||P - P*|| = {entry['adp']['P_error']:.2e}")

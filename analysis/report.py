@@ -661,28 +661,41 @@ class ReportFolder:
             self.discard()
 
 
-def html_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    """An HTML table; numbers are printed with 6 significant digits."""
-    def cell(v: Any) -> str:
-        if isinstance(v, (float, np.floating)):
-            return f"{v:.6g}"
-        return html.escape(str(v))
+def html_table(header: Sequence[str], rows: Sequence[Sequence[Any]], *,
+               left: Sequence[int] = ()) -> str:
+    """An HTML table; numbers are printed with 6 significant digits.
 
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{cell(v)}</td>" for v in row) + "</tr>"
+    Columns are right-aligned (numbers), the first and those in ``left``
+    (indices, e.g. a column of explanations) left-aligned.  The table sits in
+    a box that scrolls on its own on a narrow page, so the page never does.
+    """
+    def cell(v: Any, j: int) -> str:
+        text = f"{v:.6g}" if isinstance(v, (float, np.floating)) else html.escape(str(v))
+        return f"<td class='text'>{text}</td>" if j in left else f"<td>{text}</td>"
+
+    head = "".join(f"<th class='text'>{html.escape(h)}</th>" if j in left
+                   else f"<th>{html.escape(h)}</th>" for j, h in enumerate(header))
+    body = "".join("<tr>" + "".join(cell(v, j) for j, v in enumerate(row)) + "</tr>"
                    for row in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    return (f"<div class='table'><table><thead><tr>{head}</tr></thead><tbody>{body}</tbody>"
+            "</table></div>")
 
 
 _STYLE = """
-body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; color: #1f2937; }
+*, *::before, *::after { box-sizing: border-box; }
+body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto;
+       padding: 0 1em; color: #1f2937; overflow-wrap: break-word; }
 h1 { font-size: 1.6em; } h2 { font-size: 1.25em; margin-top: 2em; border-bottom: 1px solid #ddd; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
-th, td { border: 1px solid #d1d5db; padding: 4px 8px; text-align: right; }
+div.table { max-width: 100%; overflow-x: auto; margin: 1em 0; }
+table { border-collapse: collapse; font-size: 0.9em; }
+th, td { border: 1px solid #d1d5db; padding: 4px 8px; text-align: right; vertical-align: top; }
 th { background: #f3f4f6; } td:first-child, th:first-child { text-align: left; }
-figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
+td.text, th.text { text-align: left; min-width: 16em; }
+pre { max-width: 100%; overflow-x: auto; font-size: 0.85em; }
+figure { margin: 1em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
 figcaption { font-size: 0.85em; color: #4b5563; }
 .note { background: #fffbeb; border-left: 4px solid #f59e0b; padding: 0.5em 1em; }
+.footnotes { font-size: 0.85em; color: #374151; }
 """
 
 
@@ -699,7 +712,9 @@ def html_report(title: str, sections: Sequence[tuple[str, str]],
     figures
         ``(caption, png bytes)`` pairs, shown after the sections.
     """
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'>"
+             "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+             f"<title>{html.escape(title)}"
              f"</title><style>{_STYLE}</style></head><body><h1>{html.escape(title)}</h1>"]
     if subtitle:
         parts.append(f"<p>{html.escape(subtitle)}</p>")

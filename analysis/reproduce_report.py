@@ -18,7 +18,7 @@ from admittance.diagrams.fig2 import fig2_diagram, scenario_model
 
 from .reproduce import LearningStudy, Progress, Reproduction, _step, running_cost, value_tag
 
-__all__ = ["PAPER", "comparison_rows", "report_html", "write_report"]
+__all__ = ["COMPARISON_NOTES", "PAPER", "comparison_rows", "report_html", "write_report"]
 
 
 # -- the report ---------------------------------------------------------------------------
@@ -49,7 +49,8 @@ def _figures(rep: Reproduction) -> list[tuple[str, str, bytes]]:
     out: list[tuple[str, str, bytes]] = []
 
     def joints(title: str, ylabel: str, rows: int = 1) -> tuple[Any, Any]:
-        fig, axes = plt.subplots(rows, n, figsize=(5 * n, 3.2 * rows), squeeze=False)
+        fig, axes = plt.subplots(rows, n, figsize=(5 * n, 3.2 * rows), squeeze=False,
+                                 layout="constrained")
         fig.suptitle(title)
         for ax in axes.flat:
             ax.grid(True, alpha=0.3)
@@ -84,7 +85,7 @@ def _figures(rep: Reproduction) -> list[tuple[str, str, bytes]]:
             ax.set_title(f"joint {j + 1}")
             ax.legend(fontsize="small")
         add(num(0), stem + "trajectories", f"Desired and reference trajectories, {tag}.", fig)
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.4), layout="constrained")
         fig.suptitle(f"Convergence of P_k and K_k to their optimal values, {tag}")
         ks = [it["k"] for it in st.iterations]
         for j in range(n):
@@ -107,7 +108,7 @@ def _figures(rep: Reproduction) -> list[tuple[str, str, bytes]]:
             ax.set_title(f"joint {j + 1}")
             ax.legend(fontsize="small")
         add(num(2), stem + "interaction_torque", f"Interaction torque, {tag}.", fig)
-        fig, ax = plt.subplots(figsize=(6, 3.4))
+        fig, ax = plt.subplots(figsize=(6, 3.4), layout="constrained")
         ax.plot(r.t, running_cost(r, st.Q, st.R), label="proposed (ADP, with exploration)")
         ax.plot(ref.t, running_cost(ref, st.Q, st.R), label="LQR K*")
         ax.set_xlabel("time [s]")
@@ -135,12 +136,17 @@ def _figures(rep: Reproduction) -> list[tuple[str, str, bytes]]:
     q, qd = tr["robot.q"], tr["robot.qd"]
     true = {"M": np.array([model.M(a) for a in q]),
             "C": np.array([model.C(a, b) for a, b in zip(q, qd)])}
-    for number, key, what in ((16, "M", "M(q)"), (17, "C", "C(q, qd)")):
-        fig, axes = plt.subplots(n, n, figsize=(5 * n, 2.8 * n), squeeze=False)
+    for number, key, what, unit in ((16, "M", "M(q)", "kg m^2"),
+                                    (17, "C", "C(q, qd)", "kg m^2/s")):
+        fig, axes = plt.subplots(n, n, figsize=(5 * n, 2.8 * n), squeeze=False,
+                                 layout="constrained")
         fig.suptitle(f"Function approximation of the {what} matrix by the RBF network")
         for a in range(n):
             for b in range(n):
                 ax = axes[a, b]
+                ax.set_ylabel(f"{key}{a + 1}{b + 1} [{unit}]")
+                if a == n - 1:
+                    ax.set_xlabel("time [s]")
                 ax.plot(t, true[key][:, a, b], "k", label=f"{key}{a + 1}{b + 1}")
                 ax.plot(t, tr[f"controller.{key}_hat"][:, a, b], "--",
                         label=f"W^T Z ({key}_hat{a + 1}{b + 1})")
@@ -154,14 +160,17 @@ def _figures(rep: Reproduction) -> list[tuple[str, str, bytes]]:
         ax.plot(t, tr["controller.G_hat"][:, j], "--", label=f"W^T Z (G_hat{j + 1})")
         ax.legend(fontsize="small")
     add(18, "G_approximation", "Function approximation of G(q) by the RBF network.", fig)
-    fig, ax = plt.subplots(figsize=(6, 3.4))
-    for k, label in enumerate(("||W_M||", "||W_C||", "||W_G||")):
+    fig, ax = plt.subplots(figsize=(6, 3.4), layout="constrained")
+    for k, label in enumerate(("||W_M|| [kg m^2]", "||W_C|| [kg m^2/s]", "||W_G|| [N m]")):
         ax.plot(t, tr["controller.weight_norms"][:, k], label=label)
     ax.set_xlabel("time [s]")
+    ax.set_ylabel("Frobenius norm (units of M, C, G)")
     ax.set_title("Norm of the weights of the networks")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize="small")
-    add(19, "weight_norms", "Norms of the networks' weights (Frobenius, all joints).", fig)
+    add(19, "weight_norms", "Norms of the networks' weights (Frobenius, all joints; the "
+        "basis functions are dimensionless, so each norm has the unit of the term it "
+        "approximates).", fig)
     fig, axes = joints("Control inputs", "tau [N m]")
     for j, ax in enumerate(axes[0]):
         ax.plot(t, tr["controller.tau"][:, j])
@@ -178,7 +187,7 @@ def _figures(rep: Reproduction) -> list[tuple[str, str, bytes]]:
         axes[0, j].set_title(f"joint {j + 1}")
         axes[0, j].legend(fontsize="small")
         axes[1, j].plot(ob.t[m], ob["observer.tau_hat"][m, j] - ob["environment.tau_ext"][m, j])
-        axes[1, j].set_ylabel("estimation error [N m]")
+    axes[1, 0].set_ylabel("estimation error [N m]")
     add(21, "observer_torque", "Estimated (momentum observer) and actual interaction torque, "
         "and the estimation error (first learning run).", fig)
     fig, axes = joints("Estimated and actual generalized momentum", "p [kg m^2/s]")
@@ -197,8 +206,19 @@ def _fmt(v: Any) -> str:
         return v
     a = np.asarray(v, dtype=float)
     if a.ndim == 0:
-        return f"{float(a):.4g}"
+        return f"{float(a):.6g}"
     return np.array2string(a, formatter={"float_kind": lambda x: f"{x:.4g}"}, separator=", ")
+
+
+def _printed(v: Any) -> str:
+    """A number of the paper as it prints it (``-1.4495``, ``0.00904``), not rounded."""
+    if v is None:
+        return "—"
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        return f"{float(a):g}"
+    # the paper prints its matrices with four decimals (eqs. 71, 72)
+    return np.array2string(a, formatter={"float_kind": lambda x: f"{x:.4f}"}, separator=", ")
 
 
 def _paper_k2_note(paper: dict) -> str:
@@ -212,12 +232,28 @@ def _paper_k2_note(paper: dict) -> str:
             f"{paper['K_error']:g}; ")
 
 
-def comparison_rows(st: LearningStudy) -> list[list[str]]:
+#: The explanations several rows of the comparison share, said once under the tables
+#: (``(marker, text)``); the rows refer to them by their marker.
+COMPARISON_NOTES = (
+    ("[A]", "Scaling: the paper's second state appears to be 10 q~_d. With S = diag(1, 0.1), "
+            "P_paper = S P S and K2_paper = K2 / 10 (docs/paper.rst, section 4); the column "
+            "\"ours, paper's scaling\" shows ours so scaled. Shown, not tuned to."),
+    ("[B]", "Learning: ours is exact to the integration. The learner's data are filtered "
+            "through the observer's own transfer function, so they satisfy the environment "
+            "equation together with tau_hat (docs/paper.rst, sections 5 and 8); the paper's "
+            "error comes from its data."),
+)
+
+
+def comparison_rows(st: LearningStudy, exploration: float | None = None) -> list[list[str]]:
     """The paper's printed numbers beside ours (joint 1, the paper's scalar problem).
 
-    Columns: quantity, paper, ours, ours in the paper's apparent scaling of the
-    second state (``10 q~_d``: ``K2 / 10``, ``P12 / 10``, ``P22 / 100``; notes
-    section 4), and what explains the difference.
+    Columns: quantity, paper (as printed), ours, ours in the paper's apparent
+    scaling of the second state (``10 q~_d``: ``K2 / 10``, ``P12 / 10``,
+    ``P22 / 100``; :doc:`/paper`, section 4), and what explains the
+    difference.  Explanations shared by several rows are the markers of
+    :data:`COMPARISON_NOTES`.  ``exploration`` is the amplitude ``a`` of the
+    exploration noise (eq. 70) of the run, named in the torque row.
     """
     n = st.K.shape[0]
     idx = [0, n]
@@ -225,32 +261,29 @@ def comparison_rows(st: LearningStudy) -> list[list[str]]:
     S = np.diag([1.0, 0.1])
     Ks, Ps = st.lqr.K[0, idx], st.lqr.P[np.ix_(idx, idx)]
     Ka, Pa = st.K[0, idx], st.P[np.ix_(idx, idx)]
-    scale = "the paper's second state appears to be 10 q~_d: with S = diag(1, 0.1), " \
-        "P_paper = S P S and K2_paper = K2 / 10 (notes section 4). Shown, not tuned to."
-    exact = "ours is exact to the integration: the learner's data are filtered through " \
-        "the observer's own transfer function, so they satisfy the environment equation " \
-        "with tau_hat (notes sections 5 and 8); the paper's error comes from its data."
+    scale, exact = COMPARISON_NOTES[0][0], COMPARISON_NOTES[1][0]
     rows = [
-        ["K*1 (LQR)", _fmt(paper.get("K_star", [None])[0]), _fmt(Ks[0]), _fmt(Ks[0]),
+        ["K*1 (LQR)", _printed(paper.get("K_star", [None])[0]), _fmt(Ks[0]), _fmt(Ks[0]),
          "match"],
-        ["K*2 (LQR)", _fmt(paper.get("K_star", [None, None])[1]), _fmt(Ks[1]),
-         _fmt(Ks[1] / 10), scale],
-        ["P* (LQR)", _fmt(paper.get("P_star")), _fmt(Ps), _fmt(S @ Ps @ S),
-         "P11 matches; P12, P22 only after the scaling: " + scale],
-        ["K learned (ADP), K1", _fmt(paper.get("K_adp", [None])[0]), _fmt(Ka[0]),
-         _fmt(Ka[0]), exact],
-        ["K learned (ADP), K2", _fmt(paper.get("K_adp", [None, None])[1]), _fmt(Ka[1]),
-         _fmt(Ka[1] / 10), _paper_k2_note(paper) + exact],
-        ["P learned (ADP)", _fmt(paper.get("P_adp")), _fmt(Pa), _fmt(S @ Pa @ S),
+        ["K*2 (LQR)", _printed(paper.get("K_star", [None, None])[1]), _fmt(Ks[1]),
+         _fmt(Ks[1] / 10), f"match after the scaling {scale}"],
+        ["P* (LQR)", _printed(paper.get("P_star")), _fmt(Ps), _fmt(S @ Ps @ S),
+         f"P11 matches; P12, P22 only after the scaling {scale}"],
+        ["K learned (ADP), K1", _printed(paper.get("K_adp", [None])[0]), _fmt(Ka[0]),
+         _fmt(Ka[0]), f"ours is exact to the integration {exact}"],
+        ["K learned (ADP), K2", _printed(paper.get("K_adp", [None, None])[1]), _fmt(Ka[1]),
+         _fmt(Ka[1] / 10), _paper_k2_note(paper) + f"ours is exact to the integration {exact}"],
+        ["P learned (ADP)", _printed(paper.get("P_adp")), _fmt(Pa), _fmt(S @ Pa @ S),
          "the paper's P_k has P12 > 0 where P* has P12 < 0; ours equals P* to the "
          "integration error"],
-        ["||K - K*||", _fmt(paper.get("K_error")), f"{np.linalg.norm(Ka - Ks):.2e}",
+        ["||K - K*||", _printed(paper.get("K_error")), f"{np.linalg.norm(Ka - Ks):.2e}",
          "—", "about 1e-2 (Q = 1) and 8e-2 (Q = 5) in the paper after 12 iterations; "
-         "Kleinman's iteration on consistent data converges in a few (notes section 5). "
-         + exact],
+         "Kleinman's iteration on consistent data converges in a few "
+         f"(docs/paper.rst, section 5) {exact}"],
     ]
     if "cost_lqr" in paper:
-        rows.append(["cost, LQR / ADP", f"{paper['cost_lqr']} / {paper['cost_adp']}",
+        rows.append(["cost, LQR / ADP", f"{_printed(paper['cost_lqr'])} / "
+                     f"{_printed(paper['cost_adp'])}",
                      f"{st.cost(st.lqr.K):.4g} / {st.cost(st.K):.4g}", "—",
                      "ours: xi(0)^T P_K xi(0) on the scenario's environment from "
                      "xi(0) = [a; a] (all joints); the paper states neither the initial "
@@ -259,15 +292,27 @@ def comparison_rows(st: LearningStudy) -> list[list[str]]:
         r = st.result
         k = int(np.argmin(np.abs(r.t - 7.0)))
         ours = r["environment.tau_ext"][k, 0] if r.t[-1] >= 7.0 else None
-        t_switch = float(r.t[np.argmax(r["learner.learned"] > 0.5)])
-        rows.append(["interaction torque at 7 s [N m]", _fmt(paper["torque_7s"]),
+        learned = r["learner.learned"] > 0.5
+        t_switch = float(r.t[np.argmax(learned)]) if learned.any() else None
+        noise = "" if exploration is None else f", amplitude a = {exploration:g}"
+        if ours is None:
+            why = "our run ends before 7 s."
+        elif t_switch is None or t_switch > 7.0:
+            when = ("it has not switched in this run" if t_switch is None
+                    else f"it switches at {t_switch:g} s")
+            why = (f"at 7 s the learner has not switched yet ({when}): the behaviour "
+                   "policy u = -K0 xi + phi still acts, and with q~_d = 0.2 e^-t only "
+                   "1.8e-4 rad at 7 s the torque there follows the exploration noise phi "
+                   f"(eq. 70{noise}; it scales with a).")
+        else:
+            why = (f"the learner switched at {t_switch:g} s and the exploration is off: "
+                   "q~_d = 0.2 e^-t is 1.8e-4 rad at 7 s, so the policy's torque there is "
+                   "of the order of K2 q~_d ~ 1e-4 N m.")
+        rows.append(["interaction torque at 7 s [N m]", _printed(paper["torque_7s"]),
                      _fmt(ours), "—",
-                     "q~_d = 0.2 e^-t is 1.8e-4 rad at 7 s, so the optimal policy's "
-                     "steady torque there is of the order of K2 q~_d ~ 1e-4 N m; ours at "
-                     f"7 s is still the transient of the switch to the learned gain at "
-                     f"{t_switch:g} s (through the admittance filter). The paper's -0.35 N m "
-                     "is not explained by the environment and trajectory it states, and "
-                     "its timeline (when it switched) is not given."])
+                     f"ours: {why} The paper's -0.35 N m is not explained by the "
+                     "environment and trajectory it states, and it gives neither its "
+                     "timeline (when it switched) nor its exploration after 7 s."])
     return rows
 
 
@@ -289,9 +334,14 @@ def report_html(rep: Reproduction, figures: list[tuple[str, str, bytes]], diagra
 
     s, res = rep.scenario, rep.results
     esc = html.escape
+    meta = res["meta"]
+    total = meta.get("wall_time_total", meta["wall_time"])
+    report_time = meta.get("wall_time_report")
+    split = "" if report_time is None else (
+        f": studies {meta['wall_time']:.1f} s, figures and report {report_time:.1f} s")
     intro = (f"<p>Scenario <code>{esc(s.source)}</code>; solver {esc(s.get('solver.method'))} "
-             f"at dt = {s.get('solver.dt'):g} s; wall time {res['meta']['wall_time']:.1f} s "
-             f"(admittance {res['meta']['version']}).  Inner loop of the learning runs: "
+             f"at dt = {s.get('solver.dt'):g} s; wall time {total:.1f} s{split} "
+             f"(admittance {meta['version']}).  Inner loop of the learning runs: "
              f"{esc(s.get('inner_loop.controller'))}; observer w_o = "
              f"{s.get('observer.bandwidth'):g} rad/s; admittance filter "
              f"{s.get('admittance.bandwidth'):g} rad/s.</p>")
@@ -312,14 +362,22 @@ def report_html(rep: Reproduction, figures: list[tuple[str, str, bytes]], diagra
          "from the diagram itself (<code>admittance.diagrams.fig2.fig2_diagram</code>).</p>"
          + _png_tag("Fig. 2. Control diagram (as built and simulated).", diagram_png)),
     ]
-    for st in rep.learning:
+    a = s.get("learning.exploration")
+    for i, st in enumerate(rep.learning):
+        notes_once = "" if i < len(rep.learning) - 1 else (
+            "<div class='footnotes'><p>Notes to the tables above:</p><ul>" + "".join(
+                f"<li><b>{esc(mark)}</b> {esc(text)}</li>" for mark, text in COMPARISON_NOTES)
+            + "</ul></div>")
         sections.append((f"The paper's numbers beside ours, Q = {st.Q:g}, R = {st.R:g}",
                          "<p>Joint 1 (the paper's scalar problem; joint 2 has the same "
-                         "environment and the same K*).</p>" + html_table(
+                         "environment and the same K*).  The paper's numbers are shown as "
+                         "it prints them.</p>" + html_table(
                              ["quantity", "paper (printed)", "ours", "ours, paper's scaling",
-                              "why they differ"], comparison_rows(st))))
-    notes = ("<div class='note'><p>Choices where the paper is silent: the sign conventions "
-             "and the corrected exosystem of the design notes (sections 1-2); the arm starts "
+                              "why they differ"], comparison_rows(st, a), left=(4,))
+                         + notes_once))
+    notes = ("<div class='note'><p>Choices where the paper is silent or contradicts itself: "
+             "the sign conventions and the corrected exosystem of the documentation's page "
+             "on the paper (docs/paper.rst, sections 1-2); the arm starts "
              "on the desired trajectory at rest, the observer from zero; the learner learns "
              "joint by joint with observer-matched filtering; the admittance realizes the "
              "policy through a critically damped filter.  The realized costs of the runs "
@@ -337,15 +395,25 @@ def report_html(rep: Reproduction, figures: list[tuple[str, str, bytes]], diagra
                        "optimized robot-environment interaction")
 
 
-def write_report(rep: Reproduction, out: Any, *, progress: Progress = print) -> Any:
+def write_report(rep: Reproduction, out: Any, *, progress: Progress = print,
+                 started: float | None = None) -> Any:
     """Write ``results.json``, the figures and ``report.html`` into ``out``, all at once.
 
     The ARE comparison and the stability report of each learned gain are
     computed here and added to ``results.json`` (``learning[i].are_comparison``,
     ``learning[i].stability``).  On any failure nothing is left at ``out``
     (an older report there stays as it was).
+
+    ``started`` is the :func:`time.perf_counter` value at which the caller
+    started timing (the command line passes its own start); the wall time
+    from then to the writing of the page is stored as
+    ``meta.wall_time_total`` (with ``meta.wall_time_report``, the report's
+    own share) and is the wall time the page shows, so the page and the
+    terminal report the same span.  Without it, the span is the studies'
+    time (``meta.wall_time``) plus the report's.
     """
     import tempfile
+    import time
     from pathlib import Path
 
     from admittance.diagrams import draw_diagram
@@ -354,6 +422,9 @@ def write_report(rep: Reproduction, out: Any, *, progress: Progress = print) -> 
     from .report import ReportFolder
 
     wall: dict[str, float] = {}
+    begun = time.perf_counter()
+    if started is None:
+        started = begun - float(rep.results["meta"].get("wall_time", 0.0))
     with _step(progress, f"writing the report into {out}", wall), ReportFolder(out) as folder:
         s = rep.scenario
         bounds = rep.results["tracking"]["weight_norms_final"]
@@ -371,6 +442,9 @@ def write_report(rep: Reproduction, out: Any, *, progress: Progress = print) -> 
         for name, _, png in figures:
             folder.write_bytes(name, png)
         rep.results["figures"] = ["fig02_diagram.png"] + [name for name, _, _ in figures]
+        now = time.perf_counter()
+        rep.results["meta"]["wall_time_report"] = now - begun
+        rep.results["meta"]["wall_time_total"] = now - started
         folder.write_json("results.json", rep.results)
         folder.write_text("report.html", report_html(rep, figures, diagram_png, are, stab))
     return Path(out)
