@@ -194,7 +194,7 @@ def preflight(scenario: Scenario) -> Preflight:
     from admittance.blocks.observer import bandwidth_gain
     from admittance.diagrams.fig2 import fig2_diagram, scenario_K0
 
-    from .reproduce import _lqr, learning_time, tracking_diagram
+    from .reproduce import _lqr, learning_time, scenario_tracking_diagram
 
     s = resolve_numerics(scenario)
     sv, n = s["solver"], s.n_joints
@@ -220,7 +220,7 @@ def preflight(scenario: Scenario) -> Preflight:
     if not problems:
         every = int(sv["log_every"]) if sv["method"] == "rk4" else 1
         per_learning = _bytes_per_sample(fig2_diagram(s, s.q_list()[0]), dt)
-        per_track = _bytes_per_sample(tracking_diagram(s), dt)
+        per_track = _bytes_per_sample(scenario_tracking_diagram(s), dt)
         log_bytes = sum((per_track if run == "tracking" else per_learning) * (count // every + 1)
                         for run, count in steps.items())
         if log_bytes > MAX_LOG_FRACTION * memory:

@@ -52,7 +52,7 @@ from .scenario import Scenario, default_scenario, parse_scenario
 
 __all__ = ["LearningStudy", "Reproduction", "ReproductionError", "TrackingStudy",
            "learning_time", "quick_scenario", "reproduce", "run_learning", "run_tracking",
-           "tracking_diagram", "value_tag", "write_report"]
+           "scenario_tracking_diagram", "value_tag", "write_report"]
 
 Progress = Callable[[str], None] | None
 
@@ -279,8 +279,11 @@ def running_cost(result: SimulationResult, Q: float, R: float) -> np.ndarray:
 # -- the tracking study -------------------------------------------------------------------
 
 
-def tracking_diagram(scenario: Scenario) -> Diagram:
+def scenario_tracking_diagram(scenario: Scenario) -> Diagram:
     """Section IV-B: ``desired -> controller (RBF) -> robot`` from ``robot.q0``, no contact.
+
+    (Not :func:`admittance.analysis.tracking.tracking_diagram`, which builds the
+    tracking loops of the inner-loop studies from a controller name.)
 
     Blocks ``desired``, ``controller``, ``robot`` (the names
     :func:`admittance.analysis.tracking.approximation_errors` reads); the
@@ -313,11 +316,11 @@ class TrackingStudy:
 
 
 def run_tracking(scenario: Scenario) -> TrackingStudy:
-    """Run :func:`tracking_diagram` for ``durations.tracking`` seconds."""
+    """Run :func:`scenario_tracking_diagram` for ``durations.tracking`` seconds."""
     from .tracking import approximation_errors
 
     T = scenario.get("durations.tracking")
-    res = _simulate(scenario, tracking_diagram(scenario), T)
+    res = _simulate(scenario, scenario_tracking_diagram(scenario), T)
     window = min(5.0, T / 2)
     late = res.t >= T - window - 1e-12
     err = np.abs(res["robot.q"][late] - res["desired.q_d"][late]).max(axis=0)
@@ -444,3 +447,14 @@ def write_report(rep: Reproduction, out: Any, *, progress: Progress = print) -> 
     from .reproduce_report import write_report as _write
 
     return _write(rep, out, progress=progress)
+
+
+def tracking_diagram(scenario: Scenario) -> Diagram:
+    """Deprecated name of :func:`scenario_tracking_diagram` (it clashed with
+    :func:`admittance.analysis.tracking.tracking_diagram`, which takes a controller name)."""
+    import warnings
+
+    warnings.warn("admittance.analysis.reproduce.tracking_diagram is renamed "
+                  "scenario_tracking_diagram (analysis.tracking.tracking_diagram is another "
+                  "function)", DeprecationWarning, stacklevel=2)
+    return scenario_tracking_diagram(scenario)

@@ -74,8 +74,9 @@ with a CasADi ``xp`` the block returns those expressions, so a compiled
 backend can trace it.  With numpy it evaluates the same expressions,
 compiled once per pair of layers into two CasADi Functions called on
 preallocated buffers.  That is the hot path of a tracking run: the engine
-calls ``output`` once per distinct feedthrough set, five times per
-evaluation here, plus ``derivative``; an ``output`` call costs about 10 us
+calls ``output`` once per output group (once per evaluation in Fig. 2 and
+the tracking loops, where no loop runs through the partial-feedthrough
+outputs) plus ``derivative``; an ``output`` call costs about 10 us
 with the 590-weight networks, against about 30 us for the same law written
 with numpy operations (measured on the project's 2-core machine), and a
 20 s run at 1 ms takes about 10 s.
