@@ -1,4 +1,8 @@
-"""Symbolic rigid-body dynamics of an n-link planar serial arm.
+"""Symbolic rigid-body dynamics of a serial arm: n planar links, or a URDF.
+
+:class:`ArmModel` derives the planar n-link arm below from
+:class:`ArmParameters`; :meth:`ArmModel.from_urdf` builds the same interface
+for a serial chain of a URDF (:mod:`admittance.blocks.urdf_model`).
 
 The arm has revolute joints about parallel ``z`` axes and links in the ``x-y``
 plane; joint angle ``q_i`` is measured relative to the previous link (``q_1``
@@ -27,14 +31,19 @@ import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from .urdf_model import UrdfArm
+
 __all__ = ["ArmModel", "ArmParameters", "generate_arm_model"]
 
 _LINK_FIELDS = ("masses", "lengths", "com", "inertias")
+# Outputs returned 2-D even when they have one column (M, C of a one-joint arm).
+_MATRICES = ("M", "C", "J", "J_pose", "rotation", "J_spatial")
 
 
 def _real(name: str, value: object) -> float:
@@ -282,8 +291,8 @@ class ArmModel:
         # Solve, never invert: cheaper and better conditioned.
         qdd = ca.solve(M, tau - tau_ext - C @ qd - G)
 
-        self.symbols: dict[str, ca.SX] = {"q": q, "qd": qd, "tau": tau, "tau_ext": tau_ext}
-        self.expressions: dict[str, ca.SX] = {
+        symbols = {"q": q, "qd": qd, "tau": tau, "tau_ext": tau_ext}
+        expressions = {
             "M": M,
             "C": C,
             "G": G,
@@ -297,6 +306,12 @@ class ArmModel:
             "potential_energy": V,
             "energy": T + V,
         }
+        self._compile(symbols, expressions)
+
+    def _compile(self, symbols: dict[str, ca.SX], expressions: dict[str, ca.SX]) -> None:
+        """Compile ``expressions`` into :attr:`functions` and the numpy evaluators."""
+        self.symbols: dict[str, ca.SX] = symbols
+        self.expressions: dict[str, ca.SX] = expressions
         inputs = {
             "M": ("q",),
             "G": ("q",),
@@ -305,6 +320,8 @@ class ArmModel:
             "J": ("q",),
             "J_pose": ("q",),
             "potential_energy": ("q",),
+            "rotation": ("q",),
+            "J_spatial": ("q",),
             "forward_dynamics": ("q", "qd", "tau", "tau_ext"),
         }
         self.functions: dict[str, ca.Function] = {}
@@ -316,10 +333,111 @@ class ArmModel:
             self.functions[name] = fn = ca.Function(
                 name, [self.symbols[a] for a in args], [ca.densify(expr)], list(args), [name]
             )
-            self._fast[name] = _Evaluator(fn, matrix=name in ("M", "C", "J", "J_pose"))
+            self._fast[name] = _Evaluator(fn, matrix=name in _MATRICES)
 
     def __repr__(self) -> str:
+        if isinstance(self.params, UrdfArm):
+            a = self.params
+            return f"ArmModel(n={self.n}, urdf={a.source!r}, base={a.base!r}, tip={a.tip!r})"
         return f"ArmModel(n={self.n}, params={self.params!r})"
+
+    @classmethod
+    def from_urdf(
+        cls,
+        path_or_name: str | Path,
+        *,
+        base: str | None = None,
+        tip: str | None = None,
+        gravity: float | Sequence[float] | None = None,
+    ) -> ArmModel:
+        """The serial chain ``base -> tip`` of a URDF, with this class's interface.
+
+        Parameters
+        ----------
+        path_or_name : str or pathlib.Path
+            A URDF file, its XML text, or a standard arm's name (``"panda"``,
+            ``"ur5"``, ... see :data:`admittance.blocks.urdf_model.STANDARD_ARMS`;
+            these need ``pip install 'admittance[robots]'``).
+        base : str, optional
+            The chain's first link (fixed to the world); default the URDF's root.
+        tip : str, optional
+            The chain's last link, whose origin is :meth:`kappa`; default the
+            last link before the tree branches
+            (:func:`~admittance.blocks.urdf_model.default_tip`).
+        gravity : float or 3-sequence, optional
+            A magnitude along the base's ``-z`` or a vector in the base frame;
+            default 9.81 m/s^2 along ``-z``.
+
+        Returns
+        -------
+        ArmModel
+            ``n`` is the number of revolute, continuous and prismatic joints
+            between base and tip; every other joint is locked at 0 and the
+            links it carries are loads.  ``params`` is a
+            :class:`~admittance.blocks.urdf_model.UrdfArm` (joint names,
+            limits, base, tip, gravity).  ``kappa`` is the tip's ``[x, y, z]``
+            in the base frame, ``J`` its ``3 x n`` Jacobian; ``kappa_pose``
+            adds roll, pitch and yaw, and the extra functions ``rotation``
+            and ``J_spatial`` (``6 x n``, linear over angular velocity) give
+            the tip's orientation.
+
+        Raises
+        ------
+        admittance.blocks.urdf_model.UrdfError
+            A file that is not a URDF, an unknown link, a tip not below the
+            base, a floating or planar joint on the chain.
+
+        Examples
+        --------
+        >>> panda = ArmModel.from_urdf("panda")
+        >>> panda.n, panda.params.tip, panda.params.locked
+        (7, 'panda_hand', ('panda_finger_joint1', 'panda_finger_joint2'))
+        >>> q = np.zeros(7)
+        >>> bool(np.allclose(panda.M(q), panda.M(q).T))
+        True
+        >>> panda.kappa(q).round(3) + 0.0  # + 0.0: no -0.0
+        array([0.088, 0.   , 0.926])
+        """
+        from .urdf_model import urdf_expressions
+
+        arm, symbols, expressions = urdf_expressions(path_or_name, base=base, tip=tip,
+                                                     gravity=gravity)
+        model = cls.__new__(cls)
+        model.params = arm
+        model.n = arm.n
+        model._compile(symbols, expressions)
+        return model
+
+    @property
+    def task_dim(self) -> int:
+        """Length of :meth:`kappa`: 2 for a planar arm, 3 for a URDF arm.
+
+        Examples
+        --------
+        >>> ArmModel(ArmParameters.table1()).task_dim
+        2
+        """
+        return int(self.expressions["kappa"].shape[0])
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The joints' names: the URDF's, or ``joint1 ... jointn`` for a planar arm."""
+        if isinstance(self.params, UrdfArm):
+            return self.params.joint_names
+        return tuple(f"joint{i + 1}" for i in range(self.n))
+
+    @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` joint limits, shape ``(n,)`` each; infinite when there are none.
+
+        Examples
+        --------
+        >>> ArmModel(ArmParameters.table1()).joint_limits[0]
+        array([-inf, -inf])
+        """
+        if isinstance(self.params, UrdfArm):
+            return np.array(self.params.lower), np.array(self.params.upper)
+        return np.full(self.n, -np.inf), np.full(self.n, np.inf)
 
     def on(self, xp: Any) -> Any:
         """The model's methods for the array namespace ``xp`` a block computes with.
@@ -368,15 +486,19 @@ class ArmModel:
         return self._fast["G"](self._vec("q", q))
 
     def kappa(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
-        """End-effector position ``[x, y]``, shape ``(2,)``."""
+        """End-effector position ``[x, y]``, shape ``(2,)`` (``[x, y, z]`` for a URDF arm)."""
         return self._fast["kappa"](self._vec("q", q))
 
     def kappa_pose(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
-        """End-effector pose ``[x, y, phi]`` with ``phi = sum(q)``, shape ``(3,)``."""
+        """End-effector pose ``[x, y, phi]`` with ``phi = sum(q)``, shape ``(3,)``.
+
+        For a URDF arm ``[x, y, z, roll, pitch, yaw]`` (URDF's fixed-axis
+        convention), shape ``(6,)``.
+        """
         return self._fast["kappa_pose"](self._vec("q", q))
 
     def J(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
-        """Position Jacobian ``d kappa / dq``, shape ``(2, n)``."""
+        """Position Jacobian ``d kappa / dq``, shape ``(2, n)`` (``(3, n)`` for a URDF arm)."""
         return self._fast["J"](self._vec("q", q))
 
     def J_pose(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
