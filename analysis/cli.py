@@ -105,15 +105,18 @@ def _example(args: argparse.Namespace) -> int:
     from .report import check_output_folder
 
     out = check_output_folder(args.out, "example")  # before simulating
-    print(f"admittance {__version__}: example diagram 'arm_in_contact', "
-          f"{args.t_final:g} s at RK4 {args.dt:g} s", flush=True)
+    level = _verbosity(args)
+    if level >= 0:
+        print(f"admittance {__version__}: example diagram 'arm_in_contact', "
+              f"{args.t_final:g} s at RK4 {args.dt:g} s", flush=True)
     start = time.perf_counter()
     result = simulate(arm_in_contact(), args.t_final, dt=args.dt)
     wall = time.perf_counter() - start
     t, q, q_d = result.t, result["scope.q"], result["scope.q_d"]
     last = t >= t[-1] - min(5.0, t[-1] / 2)
     err = np.max(np.abs(q[last] - q_d[last]), axis=0)
-    print(f"simulated {len(t)} samples in {wall:.2f} s wall time")
+    if level >= 0:
+        print(f"simulated {len(t)} samples in {wall:.2f} s wall time")
     print(f"max |q - q_d| over the last {t[-1] - t[last][0]:.1f} s: "
           + ", ".join(f"joint {i + 1}: {e:.3e} rad" for i, e in enumerate(err)))
 
@@ -223,8 +226,9 @@ def _sweep(args: argparse.Namespace) -> int:
         warnings.simplefilter("always", SweepWarning)
         warnings.showwarning = lambda message, *_, **__: print(
             f"admittance sweep: warning: {message}", file=sys.stderr)
+        quiet = {"progress": None} if _verbosity(args) < 0 else {}
         res = run_sweep(example_tracking_task, points, args.out, workers=args.workers,
-                        scheduler=args.scheduler)
+                        scheduler=args.scheduler, **quiet)
     print(f"sweep done in {time.perf_counter() - start:.1f} s: {len(res.computed)} computed, "
           f"{len(res.reused)} reused, {len(res.failed)} failed; results in {args.out}/points")
     return 1 if res.failed else 0
@@ -277,12 +281,15 @@ def _reproduce(args: argparse.Namespace) -> int:
         scenario = _with_backend(scenario, args.backend, args.jit)
         if scenario is None:
             return 2
-    print(f"admittance {__version__}: reproducing Yang et al. 2018, Section IV, on "
-          f"{scenario.source} -> {args.out}", flush=True)
+    level = _verbosity(args)
+    if level >= 0:
+        print(f"admittance {__version__}: reproducing Yang et al. 2018, Section IV, on "
+              f"{scenario.source} -> {args.out}", flush=True)
     start = time.perf_counter()
 
     def progress(line: str) -> None:
-        print(line, flush=True)
+        if level >= 0:
+            print(line, flush=True)
 
     try:
         rep = reproduce(scenario, progress=progress)
@@ -299,6 +306,14 @@ def _reproduce(args: argparse.Namespace) -> int:
     print(f"tracking: max |q - q_d| over the last {rep.results['tracking']['window']:g} s = "
           + ", ".join(f"{e:.3e}" for e in rep.results["tracking"]["max_error_last_5s"])
           + " rad")
+    if level > 0:
+        meta = rep.results.get("meta", {})
+        for step, seconds in {**meta.get("wall_time_steps", {}),
+                              "figures and report": meta.get("wall_time_report")}.items():
+            if seconds is not None:
+                print(f"  {seconds:7.1f} s  {step}")
+        print("wrote " + ", ".join(["results.json", "report.html",
+                                    *rep.results.get("figures", [])]) + f" into {out}")
     print(f"wall time {wall:.1f} s; open {out / 'report.html'}")
     return 0
 
@@ -323,8 +338,88 @@ def _analyze(args: argparse.Namespace) -> int:
         with atomic_path(path) as tmp:
             tmp.write_text(json.dumps(jsonable(result.as_dict()), indent=1, allow_nan=False))
         print(f"wrote {path}")
-    print(f"wall time {time.perf_counter() - start:.1f} s")
+    if _verbosity(args) >= 0:
+        print(f"wall time {time.perf_counter() - start:.1f} s")
     return 0
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Help that shows every option's default (when it has a meaningful one) and keeps
+    the descriptions' paragraphs."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if ("%(default)" in text or "default:" in text or default is None
+                or default is False or default == argparse.SUPPRESS
+                or not action.option_strings or action.nargs == 0):  # flags: no default
+            return text
+        return text + " (default: %(default)s)"
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        import textwrap
+
+        return "\n\n".join(textwrap.fill(" ".join(par.split()), width, initial_indent=indent,
+                                          subsequent_indent=indent)
+                            for par in text.split("\n\n"))
+
+
+def _version_text() -> str:
+    """``admittance X.Y.Z`` of the installed distribution (read when asked for)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"admittance {version('admittance')}"
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        from admittance.blocks import __version__
+
+        return f"admittance {__version__}"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: print the installed version and exit (imports nothing heavy)."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=default, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: Any) -> None:
+        print(_version_text())
+        parser.exit(0)
+
+
+def _verbosity(args: argparse.Namespace) -> int:
+    """-1 quiet (results only), 0 normal (progress), 1 verbose (also timings, files)."""
+    return max(-1, min(1, getattr(args, "verbose", 0) - getattr(args, "quiet", 0)))
+
+
+def _add_verbosity(parser: argparse.ArgumentParser, *, top: bool) -> None:
+    """``-q/--quiet`` and ``-v/--verbose``, before or after the command."""
+    default = 0 if top else argparse.SUPPRESS  # the command's copy must not reset the top's
+    parser.add_argument("-q", "--quiet", action="count", default=default,
+                        help="print only the results and errors, no progress")
+    parser.add_argument("-v", "--verbose", action="count", default=default,
+                        help="also print each step's wall time and the files written")
+
+
+_DESCRIPTIONS = {
+    "example": "Simulate the example diagram (the Table I arm under PD plus gravity "
+               "compensation, tracking the paper's desired trajectory against a "
+               "damping-stiffness environment) and write example.png and example.npz into "
+               "the output folder.",
+    "sweep": "Run the example study on every combination of the given scenario keys, "
+             "locally in parallel or on a Dask cluster.  Each point's result is written as "
+             "it finishes, and a rerun computes only the missing points.  Values are TOML "
+             "literals separated by commas (0.5,1,[1.0,2.0]); bare words are strings.",
+    "reproduce": "Reproduce the paper's Section IV on a scenario (default: the paper's "
+                 "own): the admittance adaptation for every cost.Q, trajectory tracking and "
+                 "the torque observer.  Writes results.json, one PNG per figure and "
+                 "report.html into the output folder, all at once: a failed run leaves no "
+                 "report and says which study failed.",
+    "analyze": "Print the ARE comparison (Algorithm 1 on the environment alone against "
+               "python-control's LQR) and the stability report for every cost.Q of a "
+               "scenario.",
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -380,42 +475,57 @@ def _file(text: str) -> str:
 
 
 def _parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
-    parser = _Parser(prog="admittance", description="The admittance command: reproduce the "
-                     "paper's Section IV, analyze a scenario, sweep scenario keys, simulate "
-                     "the example.  'admittance COMMAND --help' describes each command.")
+    parser = _Parser(prog="admittance", formatter_class=_HelpFormatter,
+                     description="The admittance command: reproduce the paper's Section IV "
+                     "(Yang et al. 2018), analyze a scenario, sweep scenario keys, simulate "
+                     "the example.  'admittance COMMAND --help' describes each command.",
+                     epilog="Exit codes: 0 done, 1 the run failed, 2 the inputs cannot be "
+                     "used, 130 interrupted.")
+    parser.add_argument("--version", action=_VersionAction,
+                        help="print the installed version and exit")
     parser.add_argument("--debug", action="store_true",
                         help="show the full traceback of an error (also ADMITTANCE_DEBUG=1)")
-    sub = parser.add_subparsers(dest="command", required=True)
-    ex = sub.add_parser("example", help="simulate and plot the example diagram")
+    _add_verbosity(parser, top=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, summary: str) -> argparse.ArgumentParser:
+        cmd = sub.add_parser(name, help=summary, description=_DESCRIPTIONS[name],
+                             formatter_class=_HelpFormatter)
+        _add_verbosity(cmd, top=False)
+        return cmd
+
+    ex = command("example", "simulate and plot the example diagram")
     ex.add_argument("--out", type=_folder, default="admittance-example",
                     help="output folder (other files in it are left alone)")
     ex.add_argument("--t-final", type=_positive_seconds, default=20.0,
                     help="simulated time [s]")
     ex.add_argument("--dt", type=_positive_seconds, default=1e-3, help="RK4 step [s]")
     ex.set_defaults(run=_example)
-    sw = sub.add_parser("sweep", help="run the example study over a grid of scenario keys")
+    sw = command("sweep", "run the example study over a grid of scenario keys")
     sw.add_argument("--set", action="append", required=True, metavar="KEY=V1,V2",
                     help="a scenario key and its values, e.g. environment.stiffness=0.5,1,2")
     sw.add_argument("--out", type=_folder, default="admittance-sweep",
                     help="output folder (a sweep's own folder is resumed)")
     sw.add_argument("--workers", type=_positive_int, default=None,
-                    help="local processes, >= 1 (default: cores)")
-    sw.add_argument("--scheduler", default=None, help="Dask scheduler address")
+                    help="local processes, >= 1 (default: one per core)")
+    sw.add_argument("--scheduler", default=None,
+                    help="Dask scheduler address (default: run locally)")
     sw.set_defaults(run=_sweep)
-    rp = sub.add_parser("reproduce", help="reproduce the paper's Section IV and write a report")
+    rp = command("reproduce", "reproduce the paper's Section IV and write a report")
     rp.add_argument("--scenario", default=None, help="scenario TOML file (default: the paper's)")
     rp.add_argument("--out", type=_folder, default="paper-reproduction",
                     help="output folder (replaced only if it is an earlier report)")
     rp.add_argument("--quick", action="store_true", help="shortened runs (a first look)")
     rp.add_argument("--backend", choices=("numeric", "compiled"), default=None,
-                    help="simulation backend (overrides the scenario's solver.backend)")
+                    help="simulation backend (default: the scenario's solver.backend, "
+                    "numeric unless it says otherwise)")
     rp.add_argument("--jit", action="store_true",
                     help="compiled backend compiled to C (implies --backend compiled)")
     rp.set_defaults(run=_reproduce)
-    an = sub.add_parser("analyze", help="ARE comparison and stability report of a scenario")
+    an = command("analyze", "ARE comparison and stability report of a scenario")
     an.add_argument("--scenario", default=None, help="scenario TOML file (default: the paper's)")
     an.add_argument("--json", type=_file, default=None, metavar="OUT",
-                    help="also write the data as JSON (a file; overwritten)")
+                    help="also write the data as JSON (a file; overwritten; default: none)")
     an.set_defaults(run=_analyze)
     return parser, {"example": ex, "sweep": sw, "reproduce": rp, "analyze": an}
 
