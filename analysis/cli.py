@@ -33,6 +33,11 @@
     ``example.png`` (joint angles against the desired ones, torques) and
     ``example.npz`` (the whole result) into DIR.
 
+**Habits.**  ``admittance --version`` prints the installed version; every
+``--help`` shows the options' defaults; ``-q``/``--quiet`` (before or after
+the command) prints only the results and errors, ``-v``/``--verbose`` also
+each step's wall time and the files written.
+
 **Output folders.**  ``--out`` never deletes or moves what the command
 did not write.  Every output folder gets a ``.admittance-output`` marker,
 and before anything is computed the destination is checked
