@@ -412,7 +412,6 @@ def write_report(rep: Reproduction, out: Any, *, progress: Progress = print,
     terminal report the same span.  Without it, the span is the studies'
     time (``meta.wall_time``) plus the report's.
     """
-    import tempfile
     import time
     from pathlib import Path
 
@@ -434,10 +433,7 @@ def write_report(rep: Reproduction, out: Any, *, progress: Progress = print,
             entry["are_comparison"] = c.as_dict()
             entry["stability"] = b.as_dict()
         figures = _figures(rep)
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "fig02_diagram.png"
-            draw_diagram(fig2_diagram(s, rep.learning[0].Q), path)
-            diagram_png = path.read_bytes()
+        diagram_png = draw_diagram(fig2_diagram(s, rep.learning[0].Q), format="png")
         folder.write_bytes("fig02_diagram.png", diagram_png)
         for name, _, png in figures:
             folder.write_bytes(name, png)

@@ -13,6 +13,7 @@ import os
 import shutil
 import subprocess
 from pathlib import Path
+from typing import Any
 
 from .build import BuiltDiagram
 from .diagram import Diagram
@@ -119,7 +120,7 @@ def _layers(built: BuiltDiagram) -> tuple[list[int], set[tuple[int, int]]]:
     return layer, back
 
 
-def _draw_matplotlib(built: BuiltDiagram, path: Path) -> None:
+def _matplotlib_figure(built: BuiltDiagram) -> Any:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -166,33 +167,82 @@ def _draw_matplotlib(built: BuiltDiagram, path: Path) -> None:
     ax.set_axis_off()
     ax.set_title(f"diagram '{built.name}'", fontsize=10)
     fig.tight_layout()
+    return fig
+
+
+def _draw_matplotlib(built: BuiltDiagram, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig = _matplotlib_figure(built)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
 
 
-def draw_diagram(diagram: Diagram | BuiltDiagram, path: str | os.PathLike, *,
-                 engine: str = "auto") -> str:
-    """Draw a diagram into ``path`` (``.png`` or ``.svg``); returns the engine used.
+def _render_matplotlib(built: BuiltDiagram, fmt: str) -> bytes:
+    import io
+
+    import matplotlib.pyplot as plt
+
+    fig = _matplotlib_figure(built)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=110, format=fmt)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def draw_diagram(diagram: Diagram | BuiltDiagram, path: str | os.PathLike | None = None, *,
+                 engine: str = "auto", format: str = "svg") -> Any:
+    """Draw a diagram into ``path`` (``.png`` or ``.svg``), or return the drawing.
 
     Parameters
     ----------
     diagram
         The diagram (it is built, so wiring errors surface here).
     path
-        Output file; written atomically.
+        Output file; written atomically.  Without it nothing is written and
+        the drawing is returned: SVG text for ``format="svg"`` (what a
+        notebook displays with ``IPython.display.SVG``), PNG bytes for
+        ``format="png"``.
     engine
         ``"graphviz"`` (needs the ``dot`` program), ``"matplotlib"`` (no system
         package) or ``"auto"``: Graphviz when ``dot`` is found, else matplotlib.
+        Graphviz lays a diagram out much more readably (signal flow left to
+        right, feedback routed around the blocks, labels beside their wires);
+        the built-in matplotlib layout is a fallback.
+    format
+        ``"svg"`` or ``"png"``, when ``path`` is not given.
+
+    Returns
+    -------
+    str or bytes
+        With ``path``: the engine used (``"graphviz"`` or ``"matplotlib"``).
+        Without: the drawing (SVG text or PNG bytes).
+
+    Examples
+    --------
+    >>> from admittance.diagrams.fig2 import fig2_diagram
+    >>> svg = draw_diagram(fig2_diagram(inner_loop="computed_torque"))
+    >>> "<svg" in svg
+    True
     """
     built = _built(diagram)
-    path = Path(path)
     if engine not in ("auto", "graphviz", "matplotlib"):
         raise ValueError(f"engine must be 'auto', 'graphviz' or 'matplotlib', got {engine!r}")
     dot = shutil.which("dot")
     if engine == "graphviz" and dot is None:
         raise RuntimeError("the Graphviz 'dot' program is not on the PATH; install graphviz "
                            "or use engine='matplotlib'")
+    if path is None:
+        if format not in ("svg", "png"):
+            raise ValueError(f"format must be 'svg' or 'png', got {format!r}")
+        if engine in ("auto", "graphviz") and dot is not None:
+            data = subprocess.run([dot, f"-T{format}"], input=to_dot(built).encode(),
+                                  check=True, capture_output=True, timeout=60).stdout
+        else:
+            data = _render_matplotlib(built, format)
+        return data.decode() if format == "svg" else data
+    path = Path(path)
     if engine in ("auto", "graphviz") and dot is not None:
         fmt = path.suffix.lstrip(".") or "png"
         with atomic_path(path) as tmp:

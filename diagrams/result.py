@@ -123,6 +123,10 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+#: Signals shown in a result's HTML summary (Jupyter); the rest are counted.
+_HTML_ROWS = 40
+
+
 class SimulationResult(Mapping):
     """Time histories of a simulation, indexed by signal name.
 
@@ -174,8 +178,88 @@ class SimulationResult(Mapping):
 
     def __repr__(self) -> str:
         span = f"t = {self.t[0]:g} .. {self.t[-1]:g} s" if len(self.t) else "empty"
+        status = self.meta.get("status")
+        extra = f", {status}" if status not in (None, "ok") else ""
         return (f"<SimulationResult {span}, {len(self.t)} samples, {len(self)} signals, "
-                f"solver {self.meta.get('solver')}>")
+                f"solver {self.meta.get('solver')}{extra}>")
+
+    def _units(self) -> dict[str, str]:
+        units = self.meta.get("units")
+        return {str(k): str(v) for k, v in units.items()} if isinstance(units, Mapping) else {}
+
+    def _repr_html_(self) -> str:
+        """A summary table for Jupyter: span, solver, and each signal's shape and last value."""
+        import html
+
+        esc = html.escape
+        units = self._units()
+        span = (f"t = {self.t[0]:g} .. {self.t[-1]:g} s, {len(self.t)} samples"
+                if len(self.t) else "no samples")
+        facts = ", ".join(
+            f"{k.replace('_', ' ')} {esc(f'{v:.3g}' if isinstance(v, float) else str(v))}"
+            for k, v in ((k, self.meta.get(k)) for k in ("solver", "dt", "status", "wall_time"))
+            if v is not None and not isinstance(v, Mapping))
+        rows = []
+        shown = list(self._signals.items())[:_HTML_ROWS]
+        for name, values in shown:
+            arr = np.asarray(values)
+            last = (np.array2string(arr[-1], precision=4, threshold=6, separator=", ")
+                    if len(arr) else "—")
+            rows.append(f"<tr><td><code>{esc(name)}</code></td><td>{esc(str(arr.shape[1:]))}"
+                        f"</td><td>{esc(units.get(name, ''))}</td><td><code>{esc(last)}"
+                        "</code></td></tr>")
+        more = len(self) - len(shown)
+        if more > 0:
+            rows.append(f"<tr><td colspan='4'>... and {more} more signals</td></tr>")
+        return (f"<div><b>SimulationResult</b>: {esc(span)}"
+                + (f"; {facts}" if facts else "") + "<table><thead><tr><th>signal</th>"
+                "<th>shape</th><th>unit</th><th>last value</th></tr></thead><tbody>"
+                + "".join(rows) + "</tbody></table></div>")
+
+    def to_dataframe(self, signals: Iterable[str] | str | None = None) -> Any:
+        """The signals as a :class:`pandas.DataFrame` indexed by time (needs pandas).
+
+        One column per scalar entry: ``"robot.q[0]"``, ``"robot.q[1]"`` for a
+        vector signal, ``"controller.M_hat[0,1]"`` for a matrix, the bare name
+        for a scalar.  The units known to the result (``meta["units"]``, by
+        signal name) are in ``df.attrs["units"]``, by column.
+
+        Parameters
+        ----------
+        signals
+            One name or several (default: every signal).
+
+        Raises
+        ------
+        ImportError
+            pandas is not installed (it is an optional dependency).
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError("SimulationResult.to_dataframe needs pandas, which is not "
+                              "installed: python -m pip install pandas (the arrays are "
+                              "also available without it: result['block.port'])") from exc
+        names = list(self._signals) if signals is None else (
+            [signals] if isinstance(signals, str) else list(signals))
+        units = self._units()
+        columns: dict[str, np.ndarray] = {}
+        column_units: dict[str, str] = {}
+        for name in names:
+            arr = np.asarray(self[name])
+            if arr.ndim == 1:
+                keys = {name: arr}
+            else:
+                flat = arr.reshape(len(arr), -1)
+                idx = list(np.ndindex(*arr.shape[1:]))
+                keys = {f"{name}[{','.join(map(str, i))}]": flat[:, k]
+                        for k, i in enumerate(idx)}
+            columns.update(keys)
+            if name in units:
+                column_units.update(dict.fromkeys(keys, units[name]))
+        df = pd.DataFrame(columns, index=pd.Index(self.t, name="t"))
+        df.attrs["units"] = column_units
+        return df
 
     # -- files --------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> Path:
