@@ -23,4 +23,8 @@ nitpicky = False
 exclude_patterns = ["_build"]
 html_theme = "alabaster"
 html_static_path = ["_static"]
+html_css_files = ["custom.css"]  # code and tables scroll inside the column
+# No intersphinx: the docs are built offline in CI (only the package registries are
+# reachable), and intersphinx would fetch the inventories of numpy, scipy,
+# python-control and CasADi from their sites at every build.
 html_theme_options = {"description": "Block-diagram control toolbox", "fixed_sidebar": True}
