@@ -104,7 +104,7 @@ def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], para
                 initial_states: list, dt: float, log_every: int, jit: bool
                 ) -> list[SimulationResult]:
     start = _time.perf_counter()
-    cd = traced(built, jit, "SX", keys)
+    cd = traced(built, jit, "SX", keys).bound()  # this run's buffers; functions shared
     compile_time = _time.perf_counter() - start
     B = len(params)
     P, X0 = [], []
@@ -124,16 +124,19 @@ def _vectorized(built: BuiltDiagram, t_final: float, keys: tuple[str, ...], para
     times = h * np.arange(n)
     xs_parts, ys_parts = [], []
     done = 0
+    nx = cd.engine.nx
+    P_flat = P.ravel(order="F")
     for size in cd.CHUNKS:
         if n - done < size:
             continue
-        fn = cd.segment_function(size).map(B)
+        fn = cd.batch_segment(size, B)
         while n - done >= size:
-            t_chunk = np.tile(times[done:done + size], B).reshape(1, -1)
-            xs, ys = fn(x, t_chunk, h, np.zeros((0, 1)), P)
-            xs = np.asarray(xs, dtype=float).reshape(-1, B, size)
+            t_chunk = np.tile(times[done:done + size], B)
+            xs, ys = fn(x.ravel(order="F"), t_chunk, h, np.zeros(0), P_flat)
+            # column-major (rows, size * B) buffers: copy b's steps are columns b*size...
+            xs = xs.reshape(B, size, nx).transpose(2, 0, 1).copy()
             xs_parts.append(xs)
-            ys_parts.append(np.asarray(ys, dtype=float).reshape(-1, B, size))
+            ys_parts.append(ys.reshape(B, size, -1).transpose(2, 0, 1).copy())
             x = xs[:, :, -1]
             done += size
     XS = np.concatenate(xs_parts, axis=2)  # (nx, B, n): state after each step

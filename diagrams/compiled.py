@@ -186,10 +186,11 @@ class CompiledDiagram:
         self.offsets = np.cumsum([0] + [int(np.prod(s)) if s else 1
                                         for s in built.slot_shapes[: built.n_outputs]])
         # shared by every copy (bound()): CasADi functions, built once under the lock
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # re-entrant: a mapped loop builds the loop first
         self._loops: dict[int, ca.Function] = {}
         self._integrators: dict[tuple, ca.Function] = {}
         self._output_map_functions: dict[int, ca.Function] = {}
+        self._mapped: dict[tuple[int, int], ca.Function] = {}
         self._new_run_state()
         self.compile_info: CompileInfo | None = None
         self._chunk_functions: dict[int, ca.Function] = {}
@@ -204,6 +205,7 @@ class CompiledDiagram:
         self._segments: dict[int, BufferedFunction] = {}
         self._output_maps: dict[int, BufferedFunction] = {}
         self._integrator_calls: dict[tuple, BufferedFunction] = {}
+        self._batch_calls: dict[tuple[int, int], BufferedFunction] = {}
 
     def bound(self, params: Any = None) -> CompiledDiagram:
         """A copy for one run, with other values of the symbolic parameters
@@ -335,6 +337,18 @@ class CompiledDiagram:
             if n not in self._loops:
                 self._loops[n] = self._loop(n)
             return self._loops[n]
+
+    def batch_segment(self, n: int, copies: int) -> BufferedFunction:
+        """:meth:`segment_function` mapped over ``copies`` copies, on buffers: inputs
+        ``x0`` ``(nx, copies)``, ``t`` ``(1, n * copies)``, ``h``, ``xd``, ``p``
+        ``(np, copies)``, flattened column-major (as CasADi stores matrices)."""
+        key = (n, copies)
+        if key not in self._batch_calls:
+            with self._lock:
+                if key not in self._mapped:
+                    self._mapped[key] = self.segment_function(n).map(copies)
+            self._batch_calls[key] = BufferedFunction(self._mapped[key])
+        return self._batch_calls[key]
 
     def _loop(self, n: int) -> ca.Function:
         """The step repeated ``n`` times (``mapaccum``), with ``h``, ``xd`` and ``p``
