@@ -119,3 +119,50 @@ def test_a_hybrid_block_without_a_discrete_state():
         res = simulate(d, 1.0, dt=1e-3, backend=backend)
         assert abs(res["kick.y"][-1] - exact) < 1e-12
         assert res.events["kick"].tolist() == [0.5]
+
+
+def test_a_pid_loop_with_setpoint_steps_is_exact_under_rk4():
+    """PI on y' = -y + u with two setpoint steps off the 1 ms grid: the closed loop is
+    linear, so the exact response is the matrix exponential piece by piece."""
+    from scipy.linalg import expm
+
+    from admittance.blocks import PID
+
+    kp, ki = 2.0, 3.0
+    steps = [(0.3037, 1.0), (1.5051, -0.5)]
+    d = Diagram("pi")
+    r1, r2 = Step(steps[0][0], after=steps[0][1], name="r1"), Step(steps[1][0],
+                                                                   after=steps[1][1],
+                                                                   name="r2")
+    ref, pid = Sum("++", name="ref"), PID(kp, ki, 0.0, name="pid")
+    y, k, s = Integrator(name="y"), Gain(-1.0, name="k"), Sum("++", name="s")
+    d.add(r1, r2, ref, pid, y, k, s)
+    d.connect("r1.y", "ref.u0")
+    d.connect("r2.y", "ref.u1")
+    d.connect("ref.y", "pid.r")
+    d.connect("y.y", "pid.y")
+    d.connect("y.y", "k.u")
+    d.connect("k.y", "s.u0")
+    d.connect("pid.u", "s.u1")
+    d.connect("s.y", "y.u")
+    # state [y, I]: y' = -y + kp (r - y) + I, I' = ki (r - y)
+    A = np.array([[-1.0 - kp, 1.0], [-ki, 0.0]])
+    B = np.array([kp, ki])
+
+    def exact(t: float) -> float:
+        x, t0, r = np.zeros(2), 0.0, 0.0
+        for ts, dr in [*steps, (np.inf, 0.0)]:
+            t1 = min(t, ts)
+            if t1 > t0:  # x' = A x + B r with r constant: x_p = -A^-1 B r
+                xp = -np.linalg.solve(A, B * r)
+                x = xp + expm(A * (t1 - t0)) @ (x - xp)
+                t0 = t1
+            if t < ts:
+                break
+            r += dr
+        return float(x[0])
+
+    for backend in ("numeric", "compiled"):
+        res = simulate(d, 3.0, dt=1e-3, backend=backend)
+        err = max(abs(v - exact(t)) for t, v in zip(res.t[::7], res["y.y"][::7]))
+        assert err < 1e-8, (backend, err)
