@@ -47,6 +47,7 @@ from .pid import PID
 from .product import Product
 from .rbf import RBFLayer
 from .rbf_controller import RBFController
+from .relay import Relay
 from .robot import Robot
 from .robot_model import ArmModel, ArmParameters, generate_arm_model
 from .routing import Demux, Mux, Selector, Switch
@@ -107,6 +108,7 @@ __all__ = [
     "Product",
     "RBFController",
     "RBFLayer",
+    "Relay",
     "Robot",
     "SampledFunction",
     "Saturation",

@@ -257,6 +257,8 @@ _METHODS = ("output", "derivative", "update")
 # Zero-crossing events (optional methods of blocks with a continuous state).
 _CROSSING_SIGNATURES: dict[str, dict[str, tuple[str, ...]]] = {
     "function": {"crossing": ("t", "u", "p", "xp")},  # only ends the step there
+    "discrete": {"crossing": ("t", "xd", "u", "p", "xp"),  # e.g. a relay's mode
+                 "on_crossing": ("t", "xd", "u", "p", "xp", "which")},
     "continuous": {"crossing": ("t", "x", "u", "p", "xp"),
                    "on_crossing": ("t", "x", "u", "p", "xp", "which")},
     "hybrid": {"crossing": ("t", "x", "xd", "u", "p", "xp"),

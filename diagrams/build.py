@@ -164,7 +164,7 @@ def _check_leaf(leaf: Leaf) -> None:
         if b.discrete_shape is None:
             raise BlockError("declares no discrete state: call "
                              "self.declare_discrete_state(shape, initial)", block=leaf.name)
-        if b.sampling.period is None and not b.sampling.times:
+        if b.sampling.period is None and not b.sampling.times and not b.crossing_directions:
             raise BlockError("has no sample times: call self.declare_sampling(period) or "
                              "declare_sampling(times=[...])", block=leaf.name)
     names = list(b.inputs)

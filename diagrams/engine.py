@@ -401,6 +401,8 @@ class Engine:
             try:
                 if kind == 1:  # a function block: the crossing only ends the step
                     g = b.crossing(t, u, p, np)
+                elif kind == 3:  # a discrete block: its mode changes there
+                    g = b.crossing(t, self.xd[dk], u, p, np)
                 else:
                     xc = x[sl].reshape(b.state_shape)
                     g = b.crossing(t, xc, u, p, np) if kind == 2 else \
@@ -429,10 +431,12 @@ class Engine:
             b = leaf.block
             if getattr(b, "on_crossing", None) is None:  # located and recorded only
                 continue
-            xc = x[sl].reshape(b.state_shape)
+            xc = None if sl is None else x[sl].reshape(b.state_shape)
             u = gather(s)
             try:
-                if kind == 2:
+                if kind == 3:
+                    xn, xdn = None, b.on_crossing(t, self.xd[dk], u, p, np, which)
+                elif kind == 2:
                     xn, xdn = b.on_crossing(t, xc, u, p, np, which), None
                 else:
                     res = b.on_crossing(t, xc, self.xd[dk], u, p, np, which)
@@ -444,11 +448,12 @@ class Engine:
                 raise
             except Exception as exc:
                 raise self._run_failure(leaf, "on_crossing", t, x, u, exc) from exc
-            xn = np.asarray(xn, dtype=float)
-            if xn.shape != b.state_shape or not np.all(np.isfinite(xn)):
-                raise BlockError(f"on_crossing() at t = {t:.9g} s returned a state "
-                                 f"{xn.tolist()}; it must be finite, of shape {b.state_shape}",
-                                 block=leaf.name, port="state")
+            if xn is not None:
+                xn = np.asarray(xn, dtype=float)
+                if xn.shape != b.state_shape or not np.all(np.isfinite(xn)):
+                    raise BlockError(f"on_crossing() at t = {t:.9g} s returned a state "
+                                     f"{xn.tolist()}; it must be finite, of shape "
+                                     f"{b.state_shape}", block=leaf.name, port="state")
             if xdn is not None:
                 xdn = np.asarray(xdn, dtype=float)
                 if xdn.shape != b.discrete_shape or not np.all(np.isfinite(xdn)):
@@ -458,7 +463,8 @@ class Engine:
             new.append((sl, xn, dk, xdn))
         x = x.copy()
         for sl, xn, dk, xdn in new:  # committed together, as discrete updates are
-            x[sl] = xn.reshape(-1)
+            if xn is not None:
+                x[sl] = xn.reshape(-1)
             if xdn is not None:
                 self.xd[dk] = xdn
         return x

@@ -205,3 +205,33 @@ def test_an_arm_falling_on_a_wall_contact_times_and_energy():
         + 0.5 * k * np.maximum(floor - y, 0.0) ** 2
     kinetic = max(arm.kinetic_energy(u, v) for u, v in zip(q, qd))
     assert np.abs(energy - energy[0]).max() < 1e-7 * kinetic
+
+
+@pytest.mark.parametrize("options", [{"dt": 1e-3}, {"dt": 0.07},
+                                     {"solver": "adaptive", "rtol": 1e-10, "atol": 1e-12}])
+def test_a_relay_with_hysteresis_around_an_integrator_has_its_exact_period(options):
+    """x' = relay(-x) with thresholds +-h and outputs +-1: a triangle wave between -h
+    and h, switching every 2 h exactly (period 4 h)."""
+    from admittance.blocks import Relay
+
+    h = 0.25
+    d = Diagram("relay")
+    d.add(Relay(h, -h, on_value=1.0, off_value=-1.0, initially_on=True, name="relay"),
+          Integrator(initial=0.0, name="x"), Gain(-1.0, name="neg"))
+    d.connect("x.y", "neg.u")
+    d.connect("neg.y", "relay.u")
+    d.connect("relay.y", "x.u")
+    res = simulate(d, 3.2, **options)
+    # on from x = 0 with slope 1: x = h at 0.25 -> -x falls through -h: switch off; then
+    # every 2 h = 0.5 s
+    times = res.events["relay"]
+    np.testing.assert_allclose(times, 0.25 + 0.5 * np.arange(len(times)), atol=1e-9)
+    assert len(times) == 6
+    assert res["x.y"].max() <= h + 1e-9 and res["x.y"].min() >= -h - 1e-9
+
+
+def test_a_relay_refuses_inverted_thresholds():
+    from admittance.blocks import Relay
+
+    with pytest.raises(BlockError, match="hysteresis needs off <= on"):
+        Relay(-1.0, 1.0)
