@@ -36,7 +36,7 @@ import numpy as np
 from admittance.blocks import ArmModel, ArmParameters, DesiredTrajectory, Robot
 from admittance.blocks.computed_torque import ComputedTorque
 from admittance.blocks.rbf import RBFLayer
-from admittance.blocks.rbf_controller import RBFController
+from admittance.blocks.rbf_controller import DEFAULT_GAINS, RBFController, joint_layers
 from admittance.diagrams import Diagram, SimulationResult, simulate
 
 __all__ = [
@@ -60,9 +60,9 @@ __all__ = [
 SCENARIOS = ("paper", "moving")
 CONTROLLERS = ("adaptive", "learning_off", "computed_torque")
 Q0 = (2.6, -2.6)
-#: Gains shared by the comparisons (the paper gives none): see the tutorial.
-DEFAULTS = {"K": 10.0, "Lambda": 2.0, "gamma_M": 10.0, "gamma_C": 10.0, "gamma_G": 200.0,
-            "sigma_M": 1e-3, "sigma_C": 1e-3, "sigma_G": 1e-3}
+#: Gains shared by the comparisons (the paper gives none): the controller's own
+#: defaults (:data:`admittance.blocks.rbf_controller.DEFAULT_GAINS`), not a copy.
+DEFAULTS = dict(DEFAULT_GAINS)
 
 
 def _check(value: str, allowed: tuple[str, ...], key: str) -> str:
@@ -146,10 +146,7 @@ def scenario_layers(scenario: str = "paper", q_counts: int = 7, qd_counts: int =
     (array([ 0.6, -2.6]), array([ 2.6, -0.4]))
     """
     lo, hi = visited_box(scenario, t_final=t_final)
-    n = lo.size
-    return (RBFLayer.grid(lo, hi, q_counts, width_factor=width_factor),
-            RBFLayer.grid([-qd_limit] * n, [qd_limit] * n, qd_counts,
-                          width_factor=width_factor))
+    return joint_layers(lo, hi, q_counts, qd_limit, qd_counts, width_factor)
 
 
 def tracking_diagram(controller: str = "adaptive", scenario: str = "paper", *,

@@ -96,7 +96,27 @@ from .errors import BlockError
 from .namespaces import BufferedFunction
 from .rbf import RBFLayer
 
-__all__ = ["RBFController", "paper_layers"]
+__all__ = ["DEFAULT_GAINS", "RBFController", "joint_layers", "paper_layers"]
+
+
+def joint_layers(q_low: Any, q_high: Any, q_centres: int, qd_limit: float, qd_centres: int,
+                 width_factor: float = 1.5) -> tuple[RBFLayer, RBFLayer]:
+    """The two Gaussian bases of the controller: the one layer builder of the toolbox.
+
+    ``q`` centres: a ``q_centres``-per-joint grid over the box ``[q_low, q_high]``;
+    ``qd`` centres: ``qd_centres`` per joint over ``[-qd_limit, qd_limit]``;
+    widths ``width_factor`` grid spacings (:meth:`RBFLayer.grid`).
+
+    Examples
+    --------
+    >>> zq, zqd = joint_layers([0.3, -2.6], [2.6, 0.3], 7, 6.0, 5)
+    >>> zq.n_centres, zqd.n_centres
+    (49, 25)
+    """
+    n = np.size(q_low)
+    return (RBFLayer.grid(q_low, q_high, q_centres, width_factor=width_factor),
+            RBFLayer.grid([-qd_limit] * n, [qd_limit] * n, qd_centres,
+                          width_factor=width_factor))
 
 
 def paper_layers(q_counts: int = 7, qd_counts: int = 5, qd_limit: float = 6.0,
@@ -115,14 +135,16 @@ def paper_layers(q_counts: int = 7, qd_counts: int = 5, qd_limit: float = 6.0,
     >>> zq.n_centres, zqd.n_centres
     (49, 25)
     """
-    q_layer = RBFLayer.grid([0.3, -2.6], [2.6, 0.3], q_counts, width_factor=width_factor)
-    qd_layer = RBFLayer.grid([-qd_limit] * 2, [qd_limit] * 2, qd_counts,
-                             width_factor=width_factor)
-    return q_layer, qd_layer
+    return joint_layers([0.3, -2.6], [2.6, 0.3], q_counts, qd_limit, qd_counts, width_factor)
 
 
-_GAINS = {"gamma_M": 10.0, "gamma_C": 10.0, "gamma_G": 200.0,
-          "sigma_M": 1e-3, "sigma_C": 1e-3, "sigma_G": 1e-3}
+#: The controller's default gains (the paper gives none; see the tutorial): the
+#: sliding-variable gain ``K`` (> 1/2, Theorem 1), ``Lambda`` and the adaptation and
+#: sigma-modification gains of the three networks.  The scenario schema's
+#: ``[inner_loop]`` defaults are the same numbers (a test checks it).
+DEFAULT_GAINS = {"K": 10.0, "Lambda": 2.0, "gamma_M": 10.0, "gamma_C": 10.0,
+                 "gamma_G": 200.0, "sigma_M": 1e-3, "sigma_C": 1e-3, "sigma_G": 1e-3}
+_GAINS = {k: v for k, v in DEFAULT_GAINS.items() if k not in ("K", "Lambda")}
 
 
 class RBFController(Continuous):
@@ -182,9 +204,13 @@ class RBFController(Continuous):
     """
 
     def __init__(self, q_layer: RBFLayer | None = None, qd_layer: RBFLayer | None = None, *,
-                 K: Any = 10.0, Lambda: Any = 2.0, gamma_M: float = 10.0,
-                 gamma_C: float = 10.0, gamma_G: float = 200.0, sigma_M: float = 1e-3,
-                 sigma_C: float = 1e-3, sigma_G: float = 1e-3, name: str | None = None):
+                 K: Any = DEFAULT_GAINS["K"], Lambda: Any = DEFAULT_GAINS["Lambda"],
+                 gamma_M: float = DEFAULT_GAINS["gamma_M"],
+                 gamma_C: float = DEFAULT_GAINS["gamma_C"],
+                 gamma_G: float = DEFAULT_GAINS["gamma_G"],
+                 sigma_M: float = DEFAULT_GAINS["sigma_M"],
+                 sigma_C: float = DEFAULT_GAINS["sigma_C"],
+                 sigma_G: float = DEFAULT_GAINS["sigma_G"], name: str | None = None):
         super().__init__(name)
         if q_layer is None or qd_layer is None:
             dq, dqd = paper_layers()

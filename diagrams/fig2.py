@@ -71,6 +71,7 @@ from admittance.blocks import (
     RBFLayer,
     Robot,
 )
+from admittance.blocks.rbf_controller import joint_layers
 
 from .diagram import Diagram
 
@@ -153,11 +154,8 @@ def rbf_layers(scenario: Any = None) -> tuple[RBFLayer, RBFLayer]:
     il = s["inner_loop"]
     rest, amp = np.asarray(s.get("environment.rest")), np.asarray(s.get("desired.amplitude"))
     pts = np.vstack([s.get("robot.q0"), rest, rest + amp])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    n = lo.size
-    return (RBFLayer.grid(lo, hi, il["q_centres"], width_factor=il["width_factor"]),
-            RBFLayer.grid([-il["qd_limit"]] * n, [il["qd_limit"]] * n, il["qd_centres"],
-                          width_factor=il["width_factor"]))
+    return joint_layers(pts.min(axis=0), pts.max(axis=0), il["q_centres"], il["qd_limit"],
+                        il["qd_centres"], il["width_factor"])
 
 
 def inner_loop_controller(scenario: Any = None, model: ArmModel | None = None,

@@ -377,3 +377,15 @@ def test_learning_off_basis_does_not_matter():
     np.testing.assert_array_equal(a["robot.q"], b["robot.q"])
     np.testing.assert_array_equal(a["controller.tau"], b["controller.tau"])
     assert np.all(a["controller.weight_norms"] == 0)
+
+
+def test_the_scenario_defaults_of_the_inner_loop_are_the_controllers():
+    # one source of numbers: the controller's DEFAULT_GAINS; the study schema repeats
+    # them (scenarios load without the blocks) and must agree
+    from admittance.analysis.scenario import default_scenario
+    from admittance.analysis.tracking import DEFAULTS
+    from admittance.blocks.rbf_controller import DEFAULT_GAINS
+
+    inner = default_scenario()["inner_loop"]
+    assert {k: inner[k] for k in DEFAULT_GAINS} == DEFAULT_GAINS
+    assert DEFAULTS == DEFAULT_GAINS
