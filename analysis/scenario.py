@@ -18,7 +18,8 @@ Example file (every key is optional; the defaults are the paper's)::
     Q = [1.0, 5.0]       # a number or a list: one learning study per value
     R = 1.0
 
-and the sections ``[robot]`` (Table I arm), ``[observer]`` (bandwidth),
+and the sections ``[robot]`` (Table I arm, or ``description = "panda"``:
+an arm from URDF, see docs/robots.rst), ``[observer]`` (bandwidth),
 ``[admittance]`` (bandwidth), ``[inner_loop]`` (controller and gains),
 ``[learning]`` (``K0``, intervals, start, exploration), ``[solver]`` and
 ``[durations]`` that ``admittance reproduce`` uses.  Consistency checks
@@ -170,6 +171,15 @@ def _boolean(key: str, value: Any) -> Any:
     return value
 
 
+def _description(key: str, value: Any) -> Any:
+    if not isinstance(value, str):
+        raise ScenarioError(key, f"must be a string (a standard arm's name or a URDF path), "
+                            f"got {_brief(value)}")
+    if "\0" in value:
+        raise ScenarioError(key, "must not contain a NUL byte")
+    return value.strip()
+
+
 def _decay(key: str, value: Any) -> Any:
     value = _number()(key, value)
     if value <= 0:
@@ -211,13 +221,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               floor=COEFFICIENT_RANGE[0]), "input weight of eq. 9, 1e-9 to 1e9"),
     },
     "robot": {
+        "description": Key("", _description,
+                           "the arm: '' for the planar arm of masses, lengths, inertias and "
+                           "com_fraction, or a URDF (a standard arm's name such as 'panda' "
+                           "or 'ur5', or a path, relative to the scenario file) whose chain "
+                           "from its root to its default tip is the arm; it excludes "
+                           "masses, lengths, inertias and com_fraction"),
         "masses": Key([2.0, 2.0], _list(lo=0.0), "link masses [kg] (Table I)"),
         "lengths": Key([0.2, 0.2], _list(lo=0.0), "link lengths [m] (Table I)"),
         "inertias": Key([0.027, 0.027], _list(lo=0.0),
                         "inertias about the centres of mass [kg m^2] (Table I)"),
         "com_fraction": Key(0.5, _number(0.0, 1.0),
                             "centre of mass as a fraction of the link length"),
-        "gravity": Key(9.81, _number(0.0), "gravity in the plane of motion [m/s^2]"),
+        "gravity": Key(9.81, _number(0.0), "gravity in the plane of motion (a URDF arm: "
+                       "along its base's -z) [m/s^2]"),
         "q0": Key([2.6, -2.6], _list(), "initial joint angles of the tracking study [rad]"),
     },
     "observer": {
@@ -363,8 +380,62 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
         given = data.get(section, {})
         values[section] = {key: k.check(f"{section}.{key}", given.get(key, k.default))
                            for key, k in spec.items()}
+    _check_robot(data.get("robot", {}), values, source)
     _check_consistency(values)
     return Scenario(values, source)
+
+
+#: The planar arm's keys, which ``robot.description`` excludes.
+PLANAR_KEYS = ("masses", "lengths", "inertias", "com_fraction")
+
+
+def _check_robot(given: Mapping[str, Any], v: dict[str, dict[str, Any]], source: str) -> None:
+    """``robot.description``: resolve it, drop the planar keys, check lengths and limits."""
+    robot = v["robot"]
+    if not robot["description"]:
+        return
+    clash = [f"robot.{k}" for k in PLANAR_KEYS if k in given]
+    if clash:
+        raise ScenarioError("robot.description", f"describes the arm, so {', '.join(clash)} "
+                            "cannot be given with it: remove "
+                            f"{'them' if len(clash) > 1 else 'it'} or the description")
+    from admittance.blocks.urdf_model import STANDARD_ARMS, UrdfError, urdf_arm
+
+    description = robot["description"]
+    if description not in STANDARD_ARMS:
+        path = Path(description).expanduser()
+        if not path.is_absolute() and Path(source).is_file():
+            path = Path(source).resolve().parent / path
+        if not path.is_file():
+            raise ScenarioError("robot.description", f"{description!r} is neither a standard "
+                                f"arm ({', '.join(sorted(STANDARD_ARMS))}) nor a URDF file "
+                                f"(looked for {path})")
+        description = robot["description"] = str(path.resolve())
+    try:
+        arm = urdf_arm(description, gravity=robot["gravity"])
+    except (UrdfError, OSError) as exc:
+        raise ScenarioError("robot.description", str(exc)) from None
+    for k in PLANAR_KEYS:
+        del robot[k]
+    n = arm.n
+    for dotted in ("robot.q0", "environment.rest", "desired.amplitude"):
+        sec, key = dotted.split(".")
+        if len(v[sec][key]) != n:
+            raise ScenarioError(dotted, f"has {len(v[sec][key])} entries, the arm "
+                                f"{arm.name or description!r} has {n} joints "
+                                f"({', '.join(arm.joint_names)})")
+    rest, amplitude = v["environment"]["rest"], v["desired"]["amplitude"]
+    checks = (("robot.q0", v["robot"]["q0"]), ("environment.rest", rest),
+              ("desired.amplitude", [r + a for r, a in zip(rest, amplitude)]))
+    for dotted, values in checks:
+        for j, x in enumerate(values):
+            lo, hi = arm.lower[j], arm.upper[j]
+            if not lo <= x <= hi:
+                what = "environment.rest + desired.amplitude" if dotted.startswith("desired") \
+                    else dotted
+                raise ScenarioError(f"{dotted}[{j}]", f"{what} = {x:.6g} on joint "
+                                    f"{arm.joint_names[j]} is outside its limits "
+                                    f"[{lo:.6g}, {hi:.6g}]")
 
 
 def _check_consistency(v: dict[str, dict[str, Any]]) -> None:
@@ -380,7 +451,7 @@ def _check_consistency(v: dict[str, dict[str, Any]]) -> None:
                             f"has {n}: the desired trajectory must decay to the rest position "
                             "of every joint")
     for key in ("masses", "lengths", "inertias", "q0"):
-        if len(v["robot"][key]) != n:
+        if key in v["robot"] and len(v["robot"][key]) != n:
             raise ScenarioError(f"robot.{key}", f"has {len(v['robot'][key])} entries, the "
                                 f"scenario has {n} joints (environment.rest)")
     K1 = v["learning"]["K0"][0]
@@ -414,10 +485,10 @@ def _check_consistency(v: dict[str, dict[str, Any]]) -> None:
             raise ScenarioError(f"inner_loop.{key}", f"{v['inner_loop'][key]} per joint on "
                                 f"{n} joints is a grid of {count:,} RBF centres (at most "
                                 f"{MAX_CENTRES:,}): use fewer per joint")
-    for i, m in enumerate(v["robot"]["masses"]):
+    for i, m in enumerate(v["robot"].get("masses", ())):
         if m <= 0:
             raise ScenarioError(f"robot.masses[{i}]", f"must be > 0, got {m}")
-    for i, length in enumerate(v["robot"]["lengths"]):
+    for i, length in enumerate(v["robot"].get("lengths", ())):
         if length <= 0:
             raise ScenarioError(f"robot.lengths[{i}]", f"must be > 0, got {length}")
 

@@ -55,6 +55,7 @@ __all__ = [
     "default_tip",
     "read_urdf",
     "standard_arm_path",
+    "urdf_arm",
     "urdf_expressions",
 ]
 
@@ -367,27 +368,7 @@ def _gravity_vector(gravity: float | Sequence[float] | None) -> np.ndarray:
     return arr + 0.0
 
 
-def urdf_expressions(
-    source: str | Path,
-    *,
-    base: str | None = None,
-    tip: str | None = None,
-    gravity: float | Sequence[float] | None = None,
-) -> tuple[UrdfArm, dict[str, ca.SX], dict[str, ca.SX]]:
-    """The chain's description, symbols and ``SX`` expressions.
-
-    Returns ``(arm, symbols, expressions)`` with the keys of
-    :class:`~admittance.blocks.robot_model.ArmModel` (``kappa`` is the tip
-    frame's origin ``[x, y, z]``, ``kappa_pose`` adds its roll, pitch and
-    yaw) plus ``rotation`` (the tip's 3 x 3 orientation) and ``J_spatial``
-    (the 6 x n geometric Jacobian, linear over angular velocity, base frame).
-
-    Examples
-    --------
-    >>> arm, symbols, expr = urdf_expressions("ur5")
-    >>> arm.n, arm.tip, expr["M"].shape
-    (6, 'wrist_3_link', (6, 6))
-    """
+def _resolve(source: str | Path, base: str | None, tip: str | None):
     name, where, links, joints = read_urdf(source)
     root = _root(links, joints, where)
     base = root if base is None else base
@@ -412,6 +393,75 @@ def urdf_expressions(
     chain = [j for j in path if j.type in _MOVABLE]
     if not chain:
         raise UrdfError(f"no movable joint between {base!r} and {tip!r} in {where}")
+    return name, where, links, joints, base, tip, path, chain
+
+
+def urdf_arm(
+    source: str | Path,
+    *,
+    base: str | None = None,
+    tip: str | None = None,
+    gravity: float | Sequence[float] | None = None,
+) -> UrdfArm:
+    """The chain's description (joints, limits, base, tip) without its dynamics.
+
+    Cheap (the URDF is parsed, nothing symbolic is built): scenarios use it
+    to check lengths and joint limits.  The arguments are those of
+    :meth:`ArmModel.from_urdf <admittance.blocks.robot_model.ArmModel.from_urdf>`.
+
+    Examples
+    --------
+    >>> arm = urdf_arm("panda")
+    >>> arm.n, arm.joint_names[0], arm.lower[3], arm.upper[3]
+    (7, 'panda_joint1', -3.0718, -0.0698)
+    """
+    name, where, links, joints, base, tip, _, chain = _resolve(source, base, tip)
+    return _describe(name, where, links, joints, base, tip, chain, _gravity_vector(gravity))
+
+
+def _describe(name, where, links, joints, base, tip, chain, g) -> UrdfArm:
+    by_name = {j.name: j for j in joints}
+    kids: dict[str, list[_Joint]] = {}
+    for j in joints:
+        kids.setdefault(j.parent, []).append(j)
+    on_chain = {j.name for j in chain}
+    locked, stack = [], [base]
+    while stack:
+        for j in kids.get(stack.pop(), ()):
+            if j.name not in on_chain and by_name[j.name].type in _MOVABLE:
+                locked.append(j.name)
+            stack.append(j.child)
+    return UrdfArm(
+        name=name, source=where, base=base, tip=tip,
+        joint_names=tuple(j.name for j in chain),
+        joint_types=tuple(j.type for j in chain),
+        lower=tuple(j.lower for j in chain), upper=tuple(j.upper for j in chain),
+        locked=tuple(sorted(locked)), gravity=(float(g[0]), float(g[1]), float(g[2])),
+    )
+
+
+def urdf_expressions(
+    source: str | Path,
+    *,
+    base: str | None = None,
+    tip: str | None = None,
+    gravity: float | Sequence[float] | None = None,
+) -> tuple[UrdfArm, dict[str, ca.SX], dict[str, ca.SX]]:
+    """The chain's description, symbols and ``SX`` expressions.
+
+    Returns ``(arm, symbols, expressions)`` with the keys of
+    :class:`~admittance.blocks.robot_model.ArmModel` (``kappa`` is the tip
+    frame's origin ``[x, y, z]``, ``kappa_pose`` adds its roll, pitch and
+    yaw) plus ``rotation`` (the tip's 3 x 3 orientation) and ``J_spatial``
+    (the 6 x n geometric Jacobian, linear over angular velocity, base frame).
+
+    Examples
+    --------
+    >>> arm, symbols, expr = urdf_expressions("ur5")
+    >>> arm.n, arm.tip, expr["M"].shape
+    (6, 'wrist_3_link', (6, 6))
+    """
+    name, where, links, joints, base, tip, path, chain = _resolve(source, base, tip)
     chain_names = {j.name for j in chain}
     kids: dict[str, list[_Joint]] = {}
     for j in joints:
@@ -421,16 +471,14 @@ def urdf_expressions(
     # constant pose in that body's frame; locked joints count as fixed at q = 0.
     body_of: dict[str, tuple[int, np.ndarray]] = {base: (0, np.eye(4))}
     chain_index = {j.name: i + 1 for i, j in enumerate(chain)}
-    stack, locked = [base], []
+    stack = [base]
     while stack:
         parent = stack.pop()
         b, T = body_of[parent]
         for j in kids.get(parent, ()):
             if j.name in chain_names:
                 body_of[j.child] = (chain_index[j.name], np.eye(4))
-            else:
-                if j.type in _MOVABLE:
-                    locked.append(j.name)
+            else:  # fixed, or locked at 0
                 body_of[j.child] = (b, T @ j.origin)
             stack.append(j.child)
     n = len(chain)
@@ -526,11 +574,5 @@ def urdf_expressions(
         "rotation": R_tip,
         "J_spatial": ca.vertcat(J, Jw_tip),
     }
-    arm = UrdfArm(
-        name=name, source=where, base=base, tip=tip,
-        joint_names=tuple(j.name for j in chain),
-        joint_types=tuple(j.type for j in chain),
-        lower=tuple(j.lower for j in chain), upper=tuple(j.upper for j in chain),
-        locked=tuple(sorted(locked)), gravity=(float(g[0]), float(g[1]), float(g[2])),
-    )
+    arm = _describe(name, where, links, joints, base, tip, chain, g)
     return arm, symbols, expressions

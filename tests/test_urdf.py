@@ -304,3 +304,64 @@ def test_errors_name_the_problem(source: str, kwargs: dict, pattern: str) -> Non
 def test_module_doctests() -> None:
     result = doctest.testmod(urdf_model)
     assert result.attempted > 0 and result.failed == 0
+
+
+# -- 5. scenarios -----------------------------------------------------------------------
+
+PANDA_HOME = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+
+
+def _panda_scenario(**robot) -> dict:
+    return {"robot": {"description": "panda", "q0": PANDA_HOME, **robot},
+            "environment": {"rest": PANDA_HOME},
+            "desired": {"amplitude": [0.1] * 7},
+            "inner_loop": {"q_centres": 3, "qd_centres": 3}}
+
+
+def test_scenario_with_a_description() -> None:
+    from admittance.analysis.scenario import parse_scenario
+
+    s = parse_scenario(_panda_scenario())
+    assert s.n_joints == 7 and s["robot"]["description"] == "panda"
+    assert not {"masses", "lengths", "inertias", "com_fraction"} & set(s["robot"])
+    again = parse_scenario(s.as_dict())  # the round trip the CLI and sweeps make
+    assert again.as_dict() == s.as_dict()
+
+
+def test_scenario_description_path_is_relative_to_the_file(tmp_path) -> None:
+    from admittance.analysis.scenario import load_scenario
+
+    (tmp_path / "arm.urdf").write_text(SPATIAL, encoding="utf-8")
+    (tmp_path / "s.toml").write_text(
+        '[robot]\ndescription = "arm.urdf"\nq0 = [0.1, 0.0, 0.2]\n'
+        "[environment]\nrest = [0.1, 0.1, 0.2]\n[desired]\namplitude = [0.1, 0.1, 0.1]\n",
+        encoding="utf-8")
+    s = load_scenario(tmp_path / "s.toml")
+    assert s["robot"]["description"] == str((tmp_path / "arm.urdf").resolve())
+    assert s.n_joints == 3
+
+
+@pytest.mark.parametrize(("change", "key", "pattern"), [
+    ({"robot": {"masses": [1.0] * 7}}, "robot.description", "robot.masses cannot be given"),
+    ({"robot": {"masses": [1.0] * 7, "com_fraction": 0.4}}, "robot.description",
+     "robot.masses, robot.com_fraction cannot"),
+    ({"robot": {"description": "nao"}}, "robot.description", "neither a standard arm"),
+    ({"robot": {"description": 7}}, "robot.description", "must be a string"),
+    ({"robot": {"q0": [0.0] * 6}}, "robot.q0", "has 6 entries, the arm 'panda' has 7"),
+    ({"environment": {"rest": [0.0] * 2}}, "environment.rest", "has 2 entries"),
+    ({"desired": {"amplitude": [0.1] * 8}}, "desired.amplitude", "has 8 entries"),
+    ({"robot": {"q0": [0.0] * 7}}, "robot.q0[3]", "outside its limits"),
+    ({"environment": {"rest": [*PANDA_HOME[:5], -0.5, 0.8]}}, "environment.rest[5]",
+     "panda_joint6 is outside"),
+    ({"desired": {"amplitude": [0.1, 2.2, 0, 0, 0, 0, 0]}}, "desired.amplitude[1]",
+     r"environment.rest \+ desired.amplitude = 1.9"),
+])
+def test_scenario_description_errors_name_the_key(change: dict, key: str, pattern: str) -> None:
+    from admittance.analysis.scenario import ScenarioError, parse_scenario
+
+    data = _panda_scenario()
+    for section, keys in change.items():
+        data.setdefault(section, {}).update(keys)
+    with pytest.raises(ScenarioError, match=pattern) as info:
+        parse_scenario(data)
+    assert info.value.key == key
