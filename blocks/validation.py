@@ -382,31 +382,25 @@ def policy_gain(value: Any, what: str = "K0", block: str | None = None) -> np.nd
     return K
 
 
-def _symmetric_weight(arr: np.ndarray, what: str) -> np.ndarray:
-    scale = max(1.0, float(np.max(np.abs(arr), initial=0.0)))
-    if np.max(np.abs(arr - arr.T), initial=0.0) > 1e-12 * scale:
-        raise ValueError(f"{what} must be symmetric, got {arr.tolist()}")
-    return 0.5 * (arr + arr.T)
+def check_weight(arr: Any, what: str, *, definite: bool) -> np.ndarray:
+    """A cost weight, symmetrized, checked positive definite (``definite``) or
+    semidefinite: :func:`positive_definite` with the absolute floor 1 below unit
+    size (``floor=1``), as the Riccati solvers need.
 
+    Raises :class:`ValueError` naming ``what``, its smallest eigenvalue and what is
+    allowed.
 
-def check_weight(arr: np.ndarray, what: str, *, definite: bool) -> np.ndarray:
-    """Symmetrize a weight matrix and check it is positive (semi)definite.
-
-    Raises :class:`ValueError` naming ``what``, its smallest eigenvalue and
-    what is allowed.
+    Examples
+    --------
+    >>> check_weight([[2.0, 0.0], [0.0, 1.0]], "R", definite=True)
+    array([[2., 0.],
+           [0., 1.]])
     """
-    arr = _symmetric_weight(np.asarray(arr, dtype=float), what)
+    arr = np.asarray(arr, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what} has non-finite entries: {arr.tolist()}")
-    lowest = float(np.linalg.eigvalsh(arr)[0]) if arr.size else 0.0
-    scale = max(1.0, float(np.max(np.abs(arr), initial=0.0)))
-    if definite and lowest <= 1e-14 * scale:
-        raise ValueError(f"{what} must be positive definite; its smallest eigenvalue is "
-                         f"{lowest:.6g} ({what} = {arr.tolist()})")
-    if not definite and lowest < -1e-12 * scale:
-        raise ValueError(f"{what} must be positive semidefinite; its smallest eigenvalue is "
-                         f"{lowest:.6g} ({what} = {arr.tolist()})")
-    return arr
+    return positive_definite(arr, arr.shape[0] if arr.ndim else 1, what,
+                             semidefinite=not definite, floor=1.0)
 
 
 #: Joints assumed when every joint parameter of a *block* is a scalar and no
