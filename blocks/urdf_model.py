@@ -12,9 +12,7 @@ forward dynamics, in the convention of the paper (eq. 4)::
 :meth:`ArmModel.from_urdf <admittance.blocks.robot_model.ArmModel.from_urdf>`
 is the public entry point.
 
-The chain
----------
-The generalized coordinates are the revolute, continuous and prismatic joints
+*The chain.*  The generalized coordinates are the revolute, continuous and prismatic joints
 on the path from ``base`` (default: the URDF's root link) to ``tip``
 (default: the last link before the tree branches, see :func:`default_tip`).
 Every other joint (the Panda's fingers, a joint past the tip) is locked at 0,
@@ -24,9 +22,7 @@ Links upstream of the base are fixed to the world and play no part.  All
 quantities are expressed in the base link's frame; gravity is
 ``9.81 m/s^2`` along the base's ``-z`` unless given.
 
-The dynamics
-------------
-Each chain body's composite mass, centre of mass and inertia are constants;
+*The dynamics.*  Each chain body's composite mass, centre of mass and inertia are constants;
 with the forward kinematics (a product of constant origins and joint
 transforms in ``SX``), ``M = sum_b m_b Jv_b^T Jv_b + Jw_b^T R_b I_b R_b^T Jw_b``
 from the geometric Jacobians of the bodies, ``G = -sum_b m_b Jv_b^T g`` and::

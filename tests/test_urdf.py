@@ -365,3 +365,12 @@ def test_scenario_description_errors_name_the_key(change: dict, key: str, patter
     with pytest.raises(ScenarioError, match=pattern) as info:
         parse_scenario(data)
     assert info.value.key == key
+
+
+def test_robots_page_examples_run() -> None:
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parents[1] / "docs" / "robots.rst"
+    result = doctest.testfile(str(page), module_relative=False,
+                              optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0
