@@ -36,6 +36,16 @@ print(f"peak wall force {np.abs(res['wall.f_ext']).max():.3f} N; observer error 
 assert np.abs(res["wall.f_ext"]).max() > 0.1          # the arm did touch the wall
 assert err < 0.05 * np.abs(res["wall.tau_ext"]).max()
 
+# -- 4. Contact ends at a located instant
+# The wall declares the zero crossing of its penetration: the scheduler finds the
+# instant the end effector leaves it inside the 1 ms step, and the fixed step ends
+# there, where the wall force has its kink.  An error-controlled run agrees.
+leave = res.events["wall"][0]
+ref = simulate(custom, 0.1, solver="adaptive", method="DOP853", rtol=1e-11, atol=1e-13)
+print(f"the end effector leaves the wall at t = {leave:.9f} s "
+      f"(DOP853 at rtol 1e-11: {ref.events['wall'][0]:.9f} s)")
+assert abs(leave - ref.events["wall"][0]) < 1e-7
+
 fig, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
 for j in range(2):
     axes[0].plot(res.t, res["wall.tau_ext"][:, j], label=f"tau_ext{j + 1} (wall)")
