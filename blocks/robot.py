@@ -125,10 +125,10 @@ class Robot(Continuous):
         self.add_output("qd", n, unit="rad/s", description="joint velocities", feedthrough=())
         self.add_output("p", n, unit="kg m^2/s", description="generalized momentum M(q) qd",
                         feedthrough=())
-        self.add_output("x", 2, unit="m", description="end-effector position kappa(q)",
-                        feedthrough=())
-        self.add_output("xd", 2, unit="m/s", description="end-effector velocity J(q) qd",
-                        feedthrough=())
+        self.add_output("x", model.task_dim, unit="m",
+                        description="end-effector position kappa(q)", feedthrough=())
+        self.add_output("xd", model.task_dim, unit="m/s",
+                        description="end-effector velocity J(q) qd", feedthrough=())
         self.add_parameter("model", model)
         self.declare_state(2 * n, np.concatenate((q0, qd0)),
                            names=[f"q[{i}]" for i in range(n)] + [f"qd[{i}]" for i in range(n)])

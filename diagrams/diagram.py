@@ -198,9 +198,14 @@ class Diagram:
 
     def _check_compatible(self, src: Port, dst: Port) -> None:
         if src.shape != dst.shape:
+            hint = ""
+            if {src.shape, dst.shape} == {(), (1,)}:
+                hint = ("; a scalar and a one-entry vector: put a Selector(0, 1) after the "
+                        "vector (or a Mux after the scalar), or build the block with scalar "
+                        "ports (a single-input, single-output LinearSystem has them)")
             raise WiringError(
                 f"diagram '{self.name}': shape mismatch connecting {src.full_name} "
-                f"(shape {src.shape}) to {dst.full_name} (shape {dst.shape})")
+                f"(shape {src.shape}) to {dst.full_name} (shape {dst.shape}){hint}")
         if not units_compatible(src.unit, dst.unit):
             raise WiringError(
                 f"diagram '{self.name}': unit mismatch connecting {src.full_name} "

@@ -114,6 +114,8 @@ def scenario_model(scenario: Any = None) -> ArmModel:
     (2.0, 2.0)
     """
     r = (scenario or _default_scenario())["robot"]
+    if r.get("description"):  # an arm from a URDF (a standard name or a file)
+        return ArmModel.from_urdf(r["description"], gravity=r.get("gravity"))
     return ArmModel(ArmParameters(
         masses=r["masses"], lengths=r["lengths"],
         com=[r["com_fraction"] * length for length in r["lengths"]],

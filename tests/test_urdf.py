@@ -266,8 +266,6 @@ def test_robot_dynamics_take_a_urdf_arm(panda: ArmModel) -> None:
     assert panda.task_dim == 3 and panda.J(q).shape == (3, 7)
 
 
-@pytest.mark.xfail(strict=True, reason="blocks/robot.py declares x and xd as (2,); "
-                   "it should declare model.task_dim (reported, not this module's file)")
 def test_robot_block_outputs_take_a_urdf_arm(panda: ArmModel) -> None:
     robot = Robot(panda, q0=np.zeros(7))
     ev = evaluate_block(robot, inputs={"tau": np.zeros(7), "tau_ext": np.zeros(7)})
