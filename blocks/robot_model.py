@@ -287,25 +287,8 @@ class ArmModel:
                 )
         G = ca.gradient(V, q)
         J = ca.jacobian(kappa, q)
-        Jdot_qd = ca.jtimes(J @ qd, q, qd)  # d/dt(J) qd = d(J qd)/dq qd, qd held fixed
-        # Solve, never invert: cheaper and better conditioned.
-        qdd = ca.solve(M, tau - tau_ext - C @ qd - G)
-
         symbols = {"q": q, "qd": qd, "tau": tau, "tau_ext": tau_ext}
-        expressions = {
-            "M": M,
-            "C": C,
-            "G": G,
-            "kappa": kappa,
-            "kappa_pose": kappa_pose,
-            "J": J,
-            "J_pose": ca.jacobian(kappa_pose, q),
-            "Jdot_qd": Jdot_qd,
-            "forward_dynamics": qdd,
-            "kinetic_energy": T,
-            "potential_energy": V,
-            "energy": T + V,
-        }
+        expressions = arm_expressions(symbols, M, C, G, kappa, kappa_pose, J, T, V)
         self._compile(symbols, expressions)
 
     def _compile(self, symbols: dict[str, ca.SX], expressions: dict[str, ca.SX]) -> None:
@@ -552,6 +535,28 @@ class _SymbolicArm:
         self.kappa, self.kappa_pose = f["kappa"], f["kappa_pose"]
         self.J, self.J_pose, self.Jdot_qd = f["J"], f["J_pose"], f["Jdot_qd"]
         self.qdd = self.forward_dynamics = f["forward_dynamics"]
+
+
+def arm_expressions(symbols: dict[str, Any], M: Any, C: Any, G: Any, kappa: Any,
+                    kappa_pose: Any, J: Any, T: Any, V: Any) -> dict[str, Any]:
+    """The expressions every arm model compiles, from its ``M``, ``C``, ``G``,
+    kinematics and energies (the planar generator and the URDF reader share it)."""
+    q, qd, tau, tau_ext = (symbols[k] for k in ("q", "qd", "tau", "tau_ext"))
+    return {
+        "M": M,
+        "C": C,
+        "G": G,
+        "kappa": kappa,
+        "kappa_pose": kappa_pose,
+        "J": J,
+        "J_pose": ca.jacobian(kappa_pose, q),
+        "Jdot_qd": ca.jtimes(J @ qd, q, qd),  # d/dt(J) qd = d(J qd)/dq qd, qd held fixed
+        # solve, never invert: cheaper and better conditioned
+        "forward_dynamics": ca.solve(M, tau - tau_ext - C @ qd - G),
+        "kinetic_energy": T,
+        "potential_energy": V,
+        "energy": T + V,
+    }
 
 
 def generate_arm_model(params: ArmParameters) -> ArmModel:

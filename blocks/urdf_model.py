@@ -554,19 +554,10 @@ def urdf_expressions(
     yaw = ca.atan2(R_tip[1, 0], R_tip[0, 0])
     kappa_pose = ca.vertcat(kappa, roll, pitch, yaw)
     symbols = {"q": q, "qd": qd, "tau": tau, "tau_ext": tau_ext}
+    from .robot_model import arm_expressions  # robot_model imports this module
+
     expressions = {
-        "M": M,
-        "C": C,
-        "G": G,
-        "kappa": kappa,
-        "kappa_pose": kappa_pose,
-        "J": J,
-        "J_pose": ca.jacobian(kappa_pose, q),
-        "Jdot_qd": ca.jtimes(J @ qd, q, qd),
-        "forward_dynamics": ca.solve(M, tau - tau_ext - C @ qd - G),
-        "kinetic_energy": T_kin,
-        "potential_energy": V,
-        "energy": T_kin + V,
+        **arm_expressions(symbols, M, C, G, kappa, kappa_pose, J, T_kin, V),
         "rotation": R_tip,
         "J_spatial": ca.vertcat(J, Jw_tip),
     }
