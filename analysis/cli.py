@@ -298,7 +298,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     try:
         rep = reproduce(scenario, progress=progress)
-        write_report(rep, out, progress=progress)
+        write_report(rep, out, progress=progress, started=start)
     except ReproductionError as exc:
         print(f"admittance reproduce: {_one_line(str(exc))}; no report was written to {out}",
               file=sys.stderr)

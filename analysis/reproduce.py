@@ -441,12 +441,15 @@ def reproduce(scenario: Scenario | None = None, *, progress: Progress = print) -
     return Reproduction(s, learning, tracking, results, wall)
 
 
-def write_report(rep: Reproduction, out: Any, *, progress: Progress = print) -> Any:
+def write_report(rep: Reproduction, out: Any, *, progress: Progress = print,
+                 started: float | None = None) -> Any:
     """Write the report of ``rep`` into ``out`` (see
-    :func:`admittance.analysis.reproduce_report.write_report`)."""
+    :func:`admittance.analysis.reproduce_report.write_report`; ``started``, the
+    caller's :func:`time.perf_counter` at its start, makes the page's wall time the
+    caller's)."""
     from .reproduce_report import write_report as _write
 
-    return _write(rep, out, progress=progress)
+    return _write(rep, out, progress=progress, started=started)
 
 
 def tracking_diagram(scenario: Scenario) -> Diagram:

@@ -30,8 +30,6 @@ PAPER_PAGE = ROOT / "docs" / "paper.rst"
 
 #: Files whose citations are not ours to edit yet (the tutorials' scripts); they must
 #: still point at sections that exist once they are updated.
-_NOT_YET = {"docs/tutorials/learning_admittance.py", "docs/tutorials/are_comparison.py"}
-
 _CITATION = re.compile(
     r"(?:paper\.rst|:doc:`/paper`)\s*[,(]?\s*(?:sections?|sec\.|§)\s*"
     r"(\d+(?:\s*(?:-|\u2013|,|and)\s*\d+)*)", re.IGNORECASE)
@@ -92,7 +90,7 @@ def test_nothing_cites_the_internal_design_notes():
     stale = []
     for path in _sources():
         rel = str(path.relative_to(ROOT))
-        if rel in _NOT_YET or path == Path(__file__).resolve():
+        if path == Path(__file__).resolve():
             continue
         for i, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
             if re.search(r"design notes|\bnotes,? sections? \d", line):

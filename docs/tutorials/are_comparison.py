@@ -11,7 +11,7 @@ from admittance.analysis.are_comparison import compare_with_lqr
 # -- 1. Learn on the environment alone
 # Section IV-A: C_E = 0.01, G_E = 1, q_d - q0 = 0.2 e^-t (U = -1), Q = 5, R = 1.
 # The data start at 0.5 s, after the fast start-up transient under K0 (eigenvalue
-# -200), which RK4 at 1 ms integrates to only ~1e-7 (design notes, section 8).
+# -200), which RK4 at 1 ms integrates to only ~1e-7 (docs/paper.rst, section 8).
 study = learn_environment(Q=5.0, R=1.0, damping=0.01, stiffness=1.0, decay=1.0, dt=1e-3,
                           start=0.5)
 history = study.history[0]           # the policy iteration, step by step

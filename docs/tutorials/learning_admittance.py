@@ -26,7 +26,7 @@ from admittance.diagrams import simulate
 
 # -- 1. The optimum, from the model --------------------------------------------------
 # The environment C_E q~' + G_E q~ = -u (u: the torque it applies to the robot) with
-# the desired offset q~_d' = -q~_d, in the state xi = [q~; q~_d] (design notes, 1-2).
+# the desired offset q~_d' = -q~_d, in the state xi = [q~; q~_d] (docs/paper.rst, sections 1-2).
 C_E, G_E, U = 0.01, 1.0, -1.0
 A = np.array([[-G_E / C_E, 0.0], [0.0, U]])
 B = np.array([[-1.0 / C_E], [0.0]])
@@ -73,7 +73,7 @@ for Q, (learner, result) in learned.items():
     assert histories[Q][0][3] < 1e-8  # four iterations: quadratic convergence
 
 # The paper prints P12, P22 ten and a hundred times smaller: its tables scale
-# the second state by ten (notes, section 4).  Shown for comparison only.
+# the second state by ten (docs/paper.rst, section 4).  Shown for comparison only.
 S = np.diag([1.0, 0.1])
 print("P* (Q = 1) in the paper's scaling S P* S:\n", (S @ optimum[1.0][1] @ S).round(7))
 

@@ -79,7 +79,7 @@ def contact_rows(quick: bool) -> None:
         print(f"   {w_o:6g} {dt:8.1e} {start:6.2f} {s.errors_raw[0]:10.2e} "
               f"{s.errors_raw[1]:10.2e} {np.max(s.errors_raw) * w_o:11.2f} "
               f"{s.errors[0]:10.2e} {s.errors[1]:10.2e}  {limit} ({wall:.0f} s)")
-    print("   Raw: ||K - K*|| x w_o is about constant (the notes: 0.9), whatever the step:"
+    print("   Raw: ||K - K*|| x w_o is about constant (docs/paper.rst: 0.9), whatever the step:"
           " the lag of tau_hat behind tau_ext.  Matched: the lag cancels; what remains is the"
           " integration (about 16x per halved step until round-off) or, with data that start"
           " too early, the observer's start-up transient, which the filter cannot match"
