@@ -305,3 +305,25 @@ class Diagram:
         return (f"<Diagram '{self.name}': {len(self.blocks)} blocks, "
                 f"{len(self._driver)} wires>")
 
+    def _repr_html_(self) -> str:
+        """A notebook's view: each block with its class, ports and what drives its inputs."""
+        from html import escape
+
+        rows = []
+        for name, block in self.blocks.items():
+            ins = []
+            for port in block.inputs.values():
+                source = self.input_source(port)
+                what = ("unconnected" if source is None else
+                        source[1].full_name if source[0] == "wire" else
+                        f"exported input '{source[1]}'" if source[0] == "export" else
+                        f"fixed {np.array2string(np.asarray(source[1]), precision=4)}")
+                ins.append(f"{escape(port.name)}{list(port.shape)} &larr; {escape(what)}")
+            outs = [f"{escape(p.name)}{list(p.shape)}" for p in block.outputs.values()]
+            rows.append(f"<tr><td><b>{escape(name)}</b></td><td>{type(block).__name__}</td>"
+                        f"<td>{'<br>'.join(ins) or '&ndash;'}</td>"
+                        f"<td>{'<br>'.join(outs) or '&ndash;'}</td></tr>")
+        return (f"<p><b>Diagram '{escape(self.name)}'</b>: {len(self.blocks)} blocks, "
+                f"{len(self._driver)} wires</p><table><tr><th>block</th><th>class</th>"
+                f"<th>inputs &larr; driven by</th><th>outputs</th></tr>{''.join(rows)}</table>")
+

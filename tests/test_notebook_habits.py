@@ -61,3 +61,17 @@ def test_draw_diagram_returns_svg_text_or_png_bytes_without_a_path(engine, tmp_p
     assert list(tmp_path.iterdir()) == []  # nothing written
     with pytest.raises(ValueError, match="format must be 'svg' or 'png'"):
         draw_diagram(d, format="pdf")
+
+
+def test_a_diagram_shows_its_blocks_and_wires_in_a_notebook():
+    from admittance.blocks import Constant, Integrator
+    from admittance.diagrams import Diagram
+
+    d = Diagram("ramp")
+    d.add(Constant(2.0, name="c"), Integrator(name="i"), Integrator(name="j"))
+    d.connect("c.y", "i.u")
+    d.fix_input("j.u", 1.5)
+    html = d._repr_html_()
+    assert "Diagram 'ramp'</b>: 3 blocks, 1 wires" in html
+    assert "u[] &larr; c.y" in html and "fixed 1.5" in html
+    assert html.count("<tr>") == 4  # a header and one row per block
