@@ -451,3 +451,41 @@ def test_analyze_margins_are_python_controls_on_the_linearized_loop():
     lines = m.lines()
     assert lines[0].startswith("K*, joint 1: gain margin ") and "phase margin" in lines[0]
     assert m.as_dict()["policy"] == "K*"
+
+
+@pytest.mark.parametrize("n", [2, 3])  # n = 1: python-control 0.10.2 cannot hold a
+def test_the_stability_reports_environment_eigenvalues_agree_with_linearize(n):  # 1x0 B
+    """The report computes eig(A - B K) in closed form; the same loop built from blocks
+    (environment, exosystem, xi, policy) and linearized gives the same eigenvalues."""
+    import numpy as np
+
+    from admittance.analysis.stability import stability_report
+    from admittance.blocks import DesiredTrajectory, Gain, LinearSystem, PolicyState
+    from admittance.diagrams import Diagram, linearize
+
+    rng = np.random.default_rng(n)
+    damping, stiffness, decay = rng.uniform(0.01, 0.5, n), rng.uniform(0.5, 5.0, n), 1.3
+    K = rng.uniform(-1.0, 1.0, (n, 2 * n))
+    rep = stability_report(K_learned=K, damping=damping, stiffness=stiffness, decay=decay,
+                           n_joints=n, grid=2)
+    C, G = np.diag(damping), np.diag(stiffness)
+    d = Diagram("env_loop")
+    d.add(LinearSystem(-np.linalg.solve(C, G), -np.linalg.inv(C), np.eye(n),
+                       np.zeros((n, n)), scalar_ports=False, name="env"),
+          DesiredTrajectory.exosystem(0.0, np.full(n, 0.2), decay, name="offset"),
+          PolicyState(np.zeros(n), name="xi"), Gain(-K, name="policy"))
+    d.connect("env.y", "xi.q")
+    d.connect("offset.q_d", "xi.q_d")
+    d.connect("xi.xi", "policy.u")
+    d.connect("policy.y", "env.u")
+    sys = linearize(d, [], "env.y")
+    # the exosystem is a source (its decaying offset is not a state here): compare the
+    # environment's closed-loop modes, the eigenvalues of A - B K on the q~ block
+    ours = np.sort_complex(np.linalg.eigvals(sys.A))
+    A, B = -np.linalg.solve(C, G), -np.linalg.inv(C)
+    closed = np.sort_complex(np.linalg.eigvals(A + B @ (-K[:, :n])))
+    np.testing.assert_allclose(ours, closed, atol=1e-10)
+    # and the report's eigenvalues hold those modes plus the exosystem's -decay
+    report = np.sort_complex(rep.environment_learned)
+    expected = np.sort_complex(np.concatenate([closed, np.full(n, -decay)]))
+    np.testing.assert_allclose(report, expected, atol=1e-10)
