@@ -287,6 +287,12 @@ class _Schedule:
         bounds.sort()
         self.intervals = list(itertools.pairwise(bounds))
 
+    def steps(self, ta: float, tb: float, dt: float) -> tuple[int, float, float]:
+        """RK4 on ``[ta, tb]``: ``n`` equal steps of ``h <= dt`` (they land on ``tb``), and
+        the time of the last stage (:meth:`end`)."""
+        n = max(1, math.ceil((tb - ta) / dt - 1e-9))
+        return n, (tb - ta) / n, self.end(tb)
+
     def end(self, tb: float) -> float:
         """Where the interval ending at ``tb`` is integrated to: ``tb``, or just before it
         when a source jumps at ``tb`` (the left limit)."""
@@ -313,9 +319,7 @@ def run_rk4(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
     step = 0
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
-        n = max(1, math.ceil((tb - ta) / dt - 1e-9))
-        h = (tb - ta) / n
-        t_end = sched.end(tb)
+        n, h, t_end = sched.steps(ta, tb, dt)
         try:
             for i in range(n):
                 t = ta + i * h
@@ -438,9 +442,7 @@ def run_rk4_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: fl
     nfev = 0
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
-        n = max(1, math.ceil((tb - ta) / dt - 1e-9))
-        h = (tb - ta) / n
-        t_end = sched.end(tb)
+        n, h, t_end = sched.steps(ta, tb, dt)
         t, i = ta, 0
         engine.outputs(t, x)
         g = engine.crossings(t, x)
@@ -494,9 +496,8 @@ def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: 
     nfev = 0
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
-        n = max(1, math.ceil((tb - ta) / dt - 1e-9))
-        h = (tb - ta) / n
-        shift = tb - sched.end(tb)
+        n, h, t_end = sched.steps(ta, tb, dt)
+        shift = tb - t_end
         if shift:  # a source jumps at tb: the last step runs just before it (left limit)
             last_start = ta + (n - 1) * h
             parts = [compiled.run_segment(x, ta, h, n - 1)] if n > 1 else []
