@@ -291,7 +291,9 @@ class CartesianWall(Function):
     ``tau_ext`` [N m], shape ``(n,)``, and ``f_ext`` [N], shape ``(2,)``, the
     Cartesian force the end effector exerts on the wall.  Contact is decided
     with ``xp.where`` (no Python branch on a signal), so the block is
-    traceable.  The force is not clipped at zero: an end effector
+    traceable; the onset and the end of contact are zero crossings of the
+    penetration, located in time by the scheduler on either backend and
+    recorded in ``result.events[<wall>]``.  The force is not clipped at zero: an end effector
     leaving the wall faster than ``k d / c`` feels the damper pull (the
     usual Kelvin-Voigt caveat); the contact only switches on the position.
 

@@ -176,13 +176,20 @@ class CompiledDiagram:
         y = ca.densify(ca.vertcat(*[flat_column(signals[j], shapes[j], "output", "<diagram>")
                                     for j in range(built.n_outputs)])) \
             if built.n_outputs else self.S.zeros(0, 1)
-        dx, y = self._used_discrete(dx, y)
+        g = ca.densify(self._trace_crossings(eng, signals, xd, leaf_params))
+        ny = y.numel()
+        dx, yg = self._used_discrete(dx, ca.vertcat(y, g))
+        y, g = yg[:ny], yg[ny:]
         args = [self.t, self.x, self.xdu, self.p]
         # cse merges what blocks compute twice (a basis evaluated for two
         # outputs, the outputs and the first RK4 stage): ~20 % fewer instructions
         self._opts = {"cse": True} if self.S is ca.SX else {}
         self.rhs = ca.Function("rhs", args, [dx], self._opts)
         self.outputs = ca.Function("outputs", args, [y], self._opts)
+        # the zero-crossing blocks' event values, stacked (None without such blocks)
+        self.crossings = ca.Function("crossings", args, [g], self._opts) \
+            if eng.crossing_leaves else None
+        self._crossing_maps: dict[int, ca.Function] = {}
         self.offsets = np.cumsum([0] + [int(np.prod(s)) if s else 1
                                         for s in built.slot_shapes[: built.n_outputs]])
         # shared by every copy (bound()): CasADi functions, built once under the lock
@@ -199,6 +206,48 @@ class CompiledDiagram:
         else:
             self.step = self._rk4_step()
         self.p_value = self._parameter_values(eng)
+
+    def _trace_crossings(self, eng: Engine, signals: list, xd: list, leaf_params: list) -> Any:
+        """The event values of every zero-crossing block on the traced signals (a column)."""
+        columns = []
+        for leaf in eng.crossing_leaves:
+            b = leaf.block
+            u = tuple(signals[i] for i in leaf.input_slots)
+            p = leaf_params[leaf.index]
+            try:
+                if b.category == "function":
+                    value = b.crossing(self.t, u, p, casadi_xp)
+                elif b.category == "discrete":
+                    value = b.crossing(self.t, xd[eng.discrete_index(leaf)], u, p, casadi_xp)
+                else:
+                    sl = eng.state_slices[leaf.name]
+                    xs = port_view(self.x[sl.start:sl.stop], b.state_shape)
+                    value = b.crossing(self.t, xs, u, p, casadi_xp) \
+                        if b.category == "continuous" else \
+                        b.crossing(self.t, xs, xd[eng.discrete_index(leaf)], u, p, casadi_xp)
+            except UntraceableBlockError:
+                raise
+            except Exception as exc:
+                raise UntraceableBlockError(leaf.name, f"crossing() raised "
+                                            f"{type(exc).__name__}: {exc}") from exc
+            columns.append(flat_column(value, (len(b.crossing_directions),), "crossing",
+                                       leaf.name))
+        return ca.vertcat(*columns) if columns else self.S.zeros(0, 1)
+
+    def crossing_rows(self, times: np.ndarray, states: np.ndarray) -> list[list[np.ndarray]]:
+        """The event values at each ``(times[j], states[j])``, per crossing block (the
+        layout of :meth:`Engine.crossings <admittance.diagrams.Engine.crossings>`)."""
+        n = len(times)
+        with self._lock:
+            if n not in self._crossing_maps:
+                self._crossing_maps[n] = self.crossings.map(n)
+        G = np.asarray(self._crossing_maps[n](np.reshape(times, (1, -1)), states.T,
+                                              self.discrete_values(), self.p_value),
+                       dtype=float).reshape(-1, n)
+        sizes = [len(leaf.block.crossing_directions) for leaf in self.engine.crossing_leaves]
+        offsets = np.cumsum([0, *sizes])
+        return [[G[offsets[k]:offsets[k + 1], j].copy() for k in range(len(sizes))]
+                for j in range(n)]
 
     def _new_run_state(self) -> None:
         """The buffers one run evaluates on (not shared between copies)."""
@@ -311,6 +360,16 @@ class CompiledDiagram:
                 raise UntraceableBlockError(name.rpartition(".")[0], (
                     f"its traced output '{name}' is {a} at t = {t:g}, the numeric one {b} "
                     "(Python math or float() on a signal?)"))
+        if self.crossings is not None:
+            eng.outputs(t, x)
+            g_num = np.concatenate(eng.crossings(t, x))
+            g = np.asarray(self.crossings(t, x, self.discrete_values(), self.p_value),
+                           dtype=float).ravel()
+            if not np.allclose(g, g_num, rtol=1e-9, atol=1e-12):
+                raise UntraceableBlockError(
+                    eng.crossing_leaves[0].name if len(eng.crossing_leaves) == 1 else
+                    "<crossings>", f"its traced crossing values {g} differ from the numeric "
+                    f"ones {g_num} at t = {t:g}")
         dx = np.asarray(self.rhs(t, x, self.discrete_values(), self.p_value),
                         dtype=float).ravel()
         if not np.allclose(dx, dx_num, rtol=1e-9, atol=1e-12):

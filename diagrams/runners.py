@@ -31,7 +31,8 @@ from .engine import Engine
 from .result import SimulationResult
 
 __all__ = ["ADAPTIVE_METHODS", "CROSSING_TOLERANCE", "RunLog", "RunStopped", "rk4_step",
-           "run_adaptive", "run_cvodes", "run_rk4", "run_rk4_compiled", "run_rk4_events",
+           "run_adaptive", "run_cvodes", "run_rk4", "run_rk4_compiled",
+           "run_rk4_compiled_events", "run_rk4_events",
            "update_times"]
 
 
@@ -119,6 +120,19 @@ class RunLog:
         n = min(len(self.t), len(self.rows), len(self.x), len(self.xd))
         for column in (self.t, self.rows, self.x, self.xd):
             del column[n:]
+
+    def rows_to_chunk(self) -> None:
+        """Move the numeric rows into a chunk (the compiled backend logs in chunks, which
+        must stay in time order when a step in between ran numerically)."""
+        n = len(self.t)
+        if not n:
+            return
+        ys = np.array([np.concatenate([np.ravel(v) for v in row]) for row in self.rows])
+        xs = np.array(self.x).reshape(n, self.engine.nx)
+        for i in range(n):  # each row with its own discrete state
+            self.chunks.append((np.array(self.t[i:i + 1]), xs[i:i + 1], ys[i:i + 1],
+                                [np.array(v, copy=True) for v in self.xd[i]]))
+        self.t, self.rows, self.x, self.xd = [], [], [], []
 
     def add_chunk(self, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
         self.chunks.append((t, x, y, [v.copy() for v in self.engine.xd]))
@@ -404,13 +418,14 @@ def _locate_crossing(engine: Engine, t: float, t_next: float, state_at: Any,
     return tau, state_at(tau), hits
 
 
-def _reset_at_crossing(engine: Engine, log: RunLog, watch: _Watch, tau: float,
+def _reset_at_crossing(engine: Engine, log: RunLog, watch: _Watch | None, tau: float,
                        x_tau: np.ndarray, hits: dict) -> tuple[np.ndarray, list[np.ndarray]]:
     """Log the row just before the reset, run the blocks' ``on_crossing``, record the
     events; the new state and the event values after it."""
     engine.outputs(tau, x_tau)
     log.add(tau, x_tau)
-    watch.push(tau, x_tau)
+    if watch is not None:
+        watch.push(tau, x_tau)
     try:
         x = engine.apply_crossings(tau, x_tau, hits)
     except StopSimulationSignal as stop:
@@ -426,6 +441,43 @@ def _reset_at_crossing(engine: Engine, log: RunLog, watch: _Watch, tau: float,
     return x, g
 
 
+def _event_step(engine: Engine, log: RunLog, watch: _Watch | None, t: float, x: np.ndarray,
+                t_grid: float, g: list, last: float | None, log_start: bool
+                ) -> tuple[np.ndarray, list, int]:
+    """One RK4 grid step from ``(t, x)`` to ``t_grid`` with its zero crossings located and
+    handled (any number of them); the state and event values at ``t_grid``, and the
+    evaluations made.  ``last``: the last stage's time (a jump at ``t_grid``)."""
+    rhs = engine.rhs
+    nfev = 0
+    while True:
+        hs = t_grid - t
+        k1 = rhs(t, x)
+        if watch is not None:
+            watch.push(t, x)
+        if log_start:
+            log.add(t, x)
+            log_start = False
+        x_new = rk4_step(rhs, t, x, hs, k1, last)
+        nfev += 4
+        if not np.isfinite(x_new).all():
+            _diagnose_rk4(engine, log, watch, t, x, hs, x_new)
+        engine.outputs(last if last is not None else t_grid, x_new)
+        g_new = engine.crossings(t_grid, x_new)
+
+        def state_at(s: float, t=t, x=x, k1=k1, x_new=x_new) -> Any:
+            """Inside the step: the RK4 step of the shorter length."""
+            return x_new if s >= t_grid else rk4_step(rhs, t, x, s - t, k1)
+
+        found = _locate_crossing(engine, t, t_grid, state_at, g, g_new)
+        if found is None:
+            return x_new, g_new, nfev
+        tau, x_tau, hits = found
+        x, g = _reset_at_crossing(engine, log, watch, tau, x_tau, hits)
+        t = tau
+        if t >= t_grid:  # the crossing ended the step
+            return x, g, nfev
+
+
 def run_rk4_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
                    events: list, dt: float, log_every: int) -> int:
     """Fixed-step RK4 with zero-crossing events located inside the steps.
@@ -435,7 +487,6 @@ def run_rk4_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: fl
     blocks' ``on_crossing`` reset the state there, a row is logged at the
     crossing, and the integration goes on to the same grid point.
     """
-    rhs = engine.rhs
     sched = _Schedule(engine, events, t0, t1)
     watch = _Watch(engine, log)
     step = 0
@@ -443,41 +494,16 @@ def run_rk4_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: fl
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
         n, h, t_end = sched.steps(ta, tb, dt)
-        t, i = ta, 0
-        engine.outputs(t, x)
-        g = engine.crossings(t, x)
+        engine.outputs(ta, x)
+        g = engine.crossings(ta, x)
         try:
-            while i < n:
+            for i in range(n):
                 t_grid = ta + (i + 1) * h if i < n - 1 else tb
-                hs = t_grid - t
-                k1 = rhs(t, x)
-                watch.push(t, x)
-                if t == ta + i * h and (i == 0 or step % log_every == 0):
-                    log.add(t, x)
-                last = t_end if i == n - 1 else None
-                x_new = rk4_step(rhs, t, x, hs, k1, last)
-                nfev += 4
-                if not np.isfinite(x_new).all():
-                    _diagnose_rk4(engine, log, watch, t, x, hs, x_new)
-                engine.outputs(last if last is not None else t_grid, x_new)
-                g_new = engine.crossings(t_grid, x_new)
-
-                def state_at(s: float, t=t, x=x, k1=k1, x_new=x_new, t_grid=t_grid) -> Any:
-                    """Inside the step: the RK4 step of the shorter length."""
-                    return x_new if s >= t_grid else rk4_step(rhs, t, x, s - t, k1)
-
-                found = _locate_crossing(engine, t, t_grid, state_at, g, g_new)
-                if found is None:
-                    x, t, g = x_new, t_grid, g_new
-                    i += 1
-                    step += 1
-                    continue
-                tau, x_tau, hits = found
-                x, g = _reset_at_crossing(engine, log, watch, tau, x_tau, hits)
-                t = tau
-                if t >= t_grid:  # the crossing ended the step
-                    i += 1
-                    step += 1
+                x, g, ev = _event_step(engine, log, watch, ta + i * h, x, t_grid, g,
+                                       t_end if i == n - 1 else None,
+                                       i == 0 or step % log_every == 0)
+                nfev += ev
+                step += 1
         except SimulationError:
             watch.check()
             raise
@@ -486,6 +512,70 @@ def run_rk4_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: fl
     engine.checked_outputs(t1, x, *_last(log))
     log.add(t1, x)
     return nfev + 1
+
+
+def run_rk4_compiled_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float,
+                            t1: float, events: list, dt: float, log_every: int,
+                            compiled: Any) -> int:
+    """RK4 in compiled segments with zero crossings: the traced event values of every
+    step are checked after each segment; the step where one crosses (and a last step
+    before a jump) runs numerically with the crossing located (:func:`_event_step`),
+    then the compiled segments go on from the next grid point."""
+    sched = _Schedule(engine, events, t0, t1)
+    step = 0
+    nfev = 0
+    for ta, tb in sched.intervals:
+        x = sched.update(engine, log, ta, x)
+        n, h, t_end = sched.steps(ta, tb, dt)
+        engine.outputs(ta, x)
+        g = engine.crossings(ta, x)
+        k = 0
+        while k < n:
+            m = n - k - (1 if t_end != tb else 0)  # the left-limit last step: numeric
+            if m > 0:
+                times, states, ys, x_new = compiled.run_segment(x, ta + k * h, h, m)
+                if not (np.isfinite(x_new).all() and np.isfinite(ys).all()):
+                    run_rk4_events(engine, log, x, ta + k * h, tb, [], dt, log_every)
+                    raise SimulationError(f"the compiled backend produced a non-finite value "
+                                          f"after t = {ta + k * h:.9g} s that the numeric "
+                                          "backend does not reproduce", time=ta + k * h)
+                rows = compiled.crossing_rows(np.append(times, ta + (k + m) * h),
+                                              np.vstack([states, x_new]))
+                j = _first_crossing(engine, [g, *rows[1:]])
+                done = m if j is None else j  # steps that need no event handling
+                keep = ((step + np.arange(done)) % log_every == 0)
+                if done:
+                    keep[0] = True
+                    log.add_chunk(times[:done][keep], states[:done][keep], ys[:done][keep])
+                nfev += 4 * m
+                step += done
+                k += done
+                if j is None:
+                    x, g = x_new, rows[-1]
+                    continue
+                x = states[j]
+                g = g if j == 0 else rows[j]
+            # the step with a crossing (or the last one before a jump), numerically
+            t_grid = ta + (k + 1) * h if k < n - 1 else tb
+            x, g, ev = _event_step(engine, log, None, ta + k * h, x, t_grid, g,
+                                   t_end if k == n - 1 else None, True)
+            log.rows_to_chunk()
+            nfev += ev
+            step += 1
+            k += 1
+    x = sched.update(engine, log, t1, x)
+    engine.checked_outputs(t1, x, *_last(log))
+    log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
+    return nfev + 1
+
+
+def _first_crossing(engine: Engine, rows: list) -> int | None:
+    """The first step ``j`` whose event values cross between ``rows[j]`` and ``rows[j+1]``."""
+    for j in range(len(rows) - 1):
+        for k, leaf in enumerate(engine.crossing_leaves):
+            if _crossed(rows[j][k], rows[j + 1][k], leaf.block.crossing_directions):
+                return j
+    return None
 
 
 def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,

@@ -36,8 +36,10 @@ new states are committed together; the time is recorded in
 ``result.events[block]``, a row is logged after the reset, and the
 integration goes on (RK4: to the same grid point, then on the grid).  A block
 ends the run by raising :class:`~admittance.blocks.errors.StopSimulation`
-(``meta["status"] == "stopped"``).  Crossings run on the numeric backend (the
-compiled one warns and runs there); CVODES refuses them.
+(``meta["status"] == "stopped"``).  The compiled backend traces the event values
+too and checks them after each compiled segment; the step in which one crosses
+runs on the numeric engine as above, then the compiled segments go on.  CVODES
+refuses crossings.
 
 Jumps
 ~~~~~
@@ -118,7 +120,7 @@ from .diagram import Diagram
 from .engine import Engine
 from .result import SimulationResult
 from .runners import RunLog, RunStopped, update_times
-from .solvers import CVODES, RK4, Backend, Compiled, Numeric, Solver, positive_option, resolve
+from .solvers import CVODES, RK4, Backend, Compiled, Solver, positive_option, resolve
 
 __all__ = ["simulate"]
 
@@ -242,11 +244,6 @@ def simulate(
     if crossing and isinstance(solver, CVODES):
         raise ValueError(f"blocks {', '.join(crossing)} declare zero crossings, which CVODES "
                          "(through CasADi) cannot locate: use solver='rk4' or 'adaptive'")
-    if crossing and isinstance(backend, Compiled):
-        warnings.warn(f"blocks {', '.join(crossing)} declare zero crossings, which are "
-                      "located on the numeric backend: diagram "
-                      f"'{built.name}' runs there", BackendWarning, stacklevel=2)
-        backend = Numeric()
     compiled = None
     if isinstance(backend, Compiled):
         from .backend import compile_or_warn

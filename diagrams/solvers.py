@@ -35,6 +35,7 @@ from .runners import (
     run_cvodes,
     run_rk4,
     run_rk4_compiled,
+    run_rk4_compiled_events,
     run_rk4_events,
 )
 
@@ -109,8 +110,8 @@ class RK4(Solver):
     def run(self, engine, log, x, t0, t1, events, *, log_every, log_dt, compiled):
         events = _with_breakpoints(events, self.breakpoints, t0, t1)
         if compiled is not None:
-            return run_rk4_compiled(engine, log, x, t0, t1, events, self.dt, log_every,
-                                    compiled)
+            run = run_rk4_compiled_events if engine.crossing_leaves else run_rk4_compiled
+            return run(engine, log, x, t0, t1, events, self.dt, log_every, compiled)
         if engine.crossing_leaves:  # zero crossings located inside the steps
             return run_rk4_events(engine, log, x, t0, t1, events, self.dt, log_every)
         return run_rk4(engine, log, x, t0, t1, events, self.dt, log_every)

@@ -78,12 +78,17 @@ def test_rk4_locates_crossings_far_inside_a_step():
     np.testing.assert_allclose(res.events["v"][:3], bounce_times(3), atol=1e-9, rtol=0)
 
 
-def test_compiled_backend_warns_and_runs_numeric():
-    from admittance.diagrams.compiled import BackendWarning
-
-    with pytest.warns(BackendWarning, match="zero crossings"):
-        res = simulate(ball(), 4.0, backend="compiled")
-    np.testing.assert_allclose(res.events["v"][:2], bounce_times(2), atol=1e-6, rtol=0)
+@pytest.mark.parametrize("dt", [1e-3, 0.05])
+def test_the_compiled_backend_locates_crossings_too(dt):
+    # the traced event values are checked after each compiled segment; the step that
+    # crosses runs numerically: the same bounce times as the numeric backend
+    numeric = simulate(ball(), 6.0, dt=dt)
+    compiled = simulate(ball(), 6.0, dt=dt, backend="compiled")
+    assert compiled.meta["backend"] == "compiled"
+    np.testing.assert_allclose(compiled.events["v"], numeric.events["v"], atol=1e-12, rtol=0)
+    np.testing.assert_allclose(compiled.events["v"][:3], bounce_times(3), atol=1e-9, rtol=0)
+    np.testing.assert_allclose(compiled["h.y"], numeric["h.y"], atol=1e-9)
+    np.testing.assert_allclose(compiled.t, numeric.t, atol=1e-12, rtol=0)
 
 
 def test_cvodes_refuses_zero_crossings():
@@ -235,3 +240,29 @@ def test_a_relay_refuses_inverted_thresholds():
 
     with pytest.raises(BlockError, match="hysteresis needs off <= on"):
         Relay(-1.0, 1.0)
+
+
+def test_compiled_relay_and_wall_crossings_match_the_numeric_backend():
+    from admittance.blocks import ArmModel, ArmParameters, CartesianWall, Relay, Robot
+
+    h = 0.25
+    relay = Diagram("relay")
+    relay.add(Relay(h, -h, on_value=1.0, off_value=-1.0, initially_on=True, name="relay"),
+              Integrator(initial=0.0, name="x"), Gain(-1.0, name="neg"))
+    relay.connect("x.y", "neg.u")
+    relay.connect("neg.y", "relay.u")
+    relay.connect("relay.y", "x.u")
+    arm = ArmModel(ArmParameters.table1())
+    wall = Diagram("floor")
+    wall.add(Robot(arm, q0=[0.0, 0.0], name="robot"),
+             CartesianWall(-0.25, 2000.0, 0.0, model=arm, side=-1, name="floor"))
+    wall.fix_input("robot.tau", np.zeros(2))
+    wall.connect("robot.q", "floor.q")
+    wall.connect("robot.qd", "floor.qd")
+    wall.connect("floor.tau_ext", "robot.tau_ext")
+    for d, T, block in ((relay, 3.2, "relay"), (wall, 1.0, "floor")):
+        a = simulate(d, T, dt=1e-3)
+        b = simulate(d, T, dt=1e-3, backend="compiled")
+        assert b.meta["backend"] == "compiled"
+        assert len(a.events[block]) == len(b.events[block]) >= 4
+        np.testing.assert_allclose(b.events[block], a.events[block], atol=1e-10, rtol=0)
