@@ -257,3 +257,18 @@ def test_random_scenarios_in_the_box_learn_K_star(data):
           f"{tracking.max_error_late.max():.3g} rad")
     assert study.K_error < 1e-6
     assert np.all(np.isfinite(tracking.max_error_late))
+
+
+@pytest.mark.parametrize("data", [
+    {"environment": {"damping": 0.05, "stiffness": 3.0, "rest": [0.1, -0.2]},
+     "desired": {"amplitude": [0.15, 0.25], "decay": 0.5}, "cost": {"Q": 2.0, "R": 0.5}},
+    {"environment": {"damping": 0.21, "stiffness": 4.9}, "cost": {"Q": 0.41, "R": 0.32}},
+    {"learning": {"start": 0.0}},
+], ids=["diverged-at-0.0235s", "diverged-at-0.0175s", "start-0"])
+def test_the_scenarios_of_the_issue_learn_K_star_on_the_defaults(data):
+    # the three failures that opened the off-the-paper issue (measured now on quick runs:
+    # 2.8e-8, 1.7e-10, 2.2e-9)
+    from admittance.analysis.reproduce import quick_scenario, run_learning
+
+    s = quick_scenario(parse_scenario(data))
+    assert run_learning(s, s.q_list()[0]).K_error < 1e-6
