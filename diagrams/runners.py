@@ -301,6 +301,18 @@ class _Schedule:
         bounds.sort()
         self.intervals = list(itertools.pairwise(bounds))
 
+    def finish(self, engine: Engine, log: RunLog, t1: float, x: np.ndarray,
+               compiled: Any = None) -> None:
+        """The end of a run: the updates due at ``t1``, the last outputs evaluated checked
+        and logged (as a chunk on the compiled backend)."""
+        x = self.update(engine, log, t1, x)
+        engine.checked_outputs(t1, x, *_last(log))
+        if compiled is None:
+            log.add(t1, x)
+        else:
+            log.add_chunk(np.array([t1]), x.reshape(1, -1),
+                          compiled.output_row(t1, x).reshape(1, -1))
+
     def steps(self, ta: float, tb: float, dt: float) -> tuple[int, float, float]:
         """RK4 on ``[ta, tb]``: ``n`` equal steps of ``h <= dt`` (they land on ``tb``), and
         the time of the last stage (:meth:`end`)."""
@@ -350,9 +362,7 @@ def run_rk4(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
             watch.check()  # a non-finite output before it is the likelier cause
             raise
         watch.check()  # before the discrete states change
-    x = sched.update(engine, log, t1, x)
-    engine.checked_outputs(t1, x, *_last(log))
-    log.add(t1, x)
+    sched.finish(engine, log, t1, x)
     return 4 * step + 1
 
 
@@ -508,9 +518,7 @@ def run_rk4_events(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: fl
             watch.check()
             raise
         watch.check()
-    x = sched.update(engine, log, t1, x)
-    engine.checked_outputs(t1, x, *_last(log))
-    log.add(t1, x)
+    sched.finish(engine, log, t1, x)
     return nfev + 1
 
 
@@ -563,9 +571,7 @@ def run_rk4_compiled_events(engine: Engine, log: RunLog, x: np.ndarray, t0: floa
             nfev += ev
             step += 1
             k += 1
-    x = sched.update(engine, log, t1, x)
-    engine.checked_outputs(t1, x, *_last(log))
-    log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
+    sched.finish(engine, log, t1, x, compiled)
     return nfev + 1
 
 
@@ -609,9 +615,7 @@ def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: 
         step += n
         nfev += 4 * n
         x = x_new
-    x = sched.update(engine, log, t1, x)
-    engine.checked_outputs(t1, x, *_last(log))
-    log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
+    sched.finish(engine, log, t1, x, compiled)
     return nfev + 1
 
 
@@ -639,9 +643,7 @@ def run_cvodes(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: float,
             _locate_cvodes_failure(engine, log, compiled, x, t_eval, rtol, atol, failure)
         log.add_chunk(t_eval[:-1], states[:-1], ys[:-1])
         x = x_new
-    x = sched.update(engine, log, t1, x)
-    engine.checked_outputs(t1, x, *_last(log))
-    log.add_chunk(np.array([t1]), x.reshape(1, -1), compiled.output_row(t1, x).reshape(1, -1))
+    sched.finish(engine, log, t1, x, compiled)
     return 0
 
 
@@ -846,9 +848,7 @@ def run_adaptive(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: floa
                              f"{type(exc).__name__}: {exc}")
         x = x_out
         watch.check()  # before the discrete states change
-    x = sched.update(engine, log, t1, x)
-    engine.checked_outputs(t1, x, *_last(log))
-    log.add(t1, x)
+    sched.finish(engine, log, t1, x)
     return nfev
 
 
