@@ -41,6 +41,34 @@ def ball() -> Diagram:
     return d
 
 
+def relay_loop(h: float = 0.25) -> Diagram:
+    """x' = relay(-x), thresholds +-h, outputs +-1, starting on."""
+    from admittance.blocks import Relay
+
+    d = Diagram("relay")
+    d.add(Relay(h, -h, on_value=1.0, off_value=-1.0, initially_on=True, name="relay"),
+          Integrator(initial=0.0, name="x"), Gain(-1.0, name="neg"))
+    d.connect("x.y", "neg.u")
+    d.connect("neg.y", "relay.u")
+    d.connect("relay.y", "x.u")
+    return d
+
+
+def arm_on_floor(k: float = 2000.0, floor: float = -0.25) -> Diagram:
+    """The Table I arm falling from q = 0 on an undamped floor (a CartesianWall)."""
+    from admittance.blocks import ArmModel, ArmParameters, CartesianWall, Robot
+
+    arm = ArmModel(ArmParameters.table1())
+    d = Diagram("floor")
+    d.add(Robot(arm, q0=[0.0, 0.0], name="robot"),
+          CartesianWall(floor, k, 0.0, model=arm, side=-1, name="floor"))
+    d.fix_input("robot.tau", np.zeros(2))
+    d.connect("robot.q", "floor.q")
+    d.connect("robot.qd", "floor.qd")
+    d.connect("floor.tau_ext", "robot.tau_ext")
+    return d
+
+
 def bounce_times(k: int) -> np.ndarray:
     t1 = math.sqrt(2 * H0 / G)
     v1 = G * t1
@@ -183,21 +211,11 @@ def test_an_arm_falling_on_a_wall_contact_times_and_energy():
     """Contact onset and release are located: RK4 at 1 ms agrees with DOP853 at
     rtol 1e-12, and energy (arm + wall spring) holds to 1e-7 of the largest kinetic
     energy on RK4 (without locating the kinks it was about 1e-4)."""
-    from admittance.blocks import ArmModel, ArmParameters, CartesianWall, Robot
+    from admittance.blocks import ArmModel, ArmParameters
 
     arm = ArmModel(ArmParameters.table1())
     k, floor = 2000.0, -0.25
-
-    def diagram() -> Diagram:
-        d = Diagram("floor")
-        d.add(Robot(arm, q0=[0.0, 0.0], name="robot"),
-              CartesianWall(floor, k, 0.0, model=arm, side=-1, name="floor"))
-        d.fix_input("robot.tau", np.zeros(2))
-        d.connect("robot.q", "floor.q")
-        d.connect("robot.qd", "floor.qd")
-        d.connect("floor.tau_ext", "robot.tau_ext")
-        return d
-
+    diagram = arm_on_floor
     rk4 = simulate(diagram(), 1.0, dt=1e-3)
     ref = simulate(diagram(), 1.0, solver="adaptive", method="DOP853", rtol=1e-12, atol=1e-14)
     a, b = rk4.events["floor"], ref.events["floor"]
@@ -217,15 +235,8 @@ def test_an_arm_falling_on_a_wall_contact_times_and_energy():
 def test_a_relay_with_hysteresis_around_an_integrator_has_its_exact_period(options):
     """x' = relay(-x) with thresholds +-h and outputs +-1: a triangle wave between -h
     and h, switching every 2 h exactly (period 4 h)."""
-    from admittance.blocks import Relay
-
     h = 0.25
-    d = Diagram("relay")
-    d.add(Relay(h, -h, on_value=1.0, off_value=-1.0, initially_on=True, name="relay"),
-          Integrator(initial=0.0, name="x"), Gain(-1.0, name="neg"))
-    d.connect("x.y", "neg.u")
-    d.connect("neg.y", "relay.u")
-    d.connect("relay.y", "x.u")
+    d = relay_loop(h)
     res = simulate(d, 3.2, **options)
     # on from x = 0 with slope 1: x = h at 0.25 -> -x falls through -h: switch off; then
     # every 2 h = 0.5 s
@@ -243,24 +254,7 @@ def test_a_relay_refuses_inverted_thresholds():
 
 
 def test_compiled_relay_and_wall_crossings_match_the_numeric_backend():
-    from admittance.blocks import ArmModel, ArmParameters, CartesianWall, Relay, Robot
-
-    h = 0.25
-    relay = Diagram("relay")
-    relay.add(Relay(h, -h, on_value=1.0, off_value=-1.0, initially_on=True, name="relay"),
-              Integrator(initial=0.0, name="x"), Gain(-1.0, name="neg"))
-    relay.connect("x.y", "neg.u")
-    relay.connect("neg.y", "relay.u")
-    relay.connect("relay.y", "x.u")
-    arm = ArmModel(ArmParameters.table1())
-    wall = Diagram("floor")
-    wall.add(Robot(arm, q0=[0.0, 0.0], name="robot"),
-             CartesianWall(-0.25, 2000.0, 0.0, model=arm, side=-1, name="floor"))
-    wall.fix_input("robot.tau", np.zeros(2))
-    wall.connect("robot.q", "floor.q")
-    wall.connect("robot.qd", "floor.qd")
-    wall.connect("floor.tau_ext", "robot.tau_ext")
-    for d, T, block in ((relay, 3.2, "relay"), (wall, 1.0, "floor")):
+    for d, T, block in ((relay_loop(), 3.2, "relay"), (arm_on_floor(), 1.0, "floor")):
         a = simulate(d, T, dt=1e-3)
         b = simulate(d, T, dt=1e-3, backend="compiled")
         assert b.meta["backend"] == "compiled"
