@@ -53,7 +53,6 @@ Examples
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -173,10 +172,9 @@ class Preflight:
 
 
 def _memory_bytes() -> int:
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
-        return 8 * 2**30
+    from admittance.diagrams.simulator import total_memory
+
+    return total_memory() or 8 * 2**30  # not POSIX: assume a small machine
 
 
 def _bytes_per_sample(diagram: Any, dt: float) -> int:

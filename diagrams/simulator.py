@@ -353,6 +353,14 @@ def available_memory() -> int | None:
         return None
 
 
+def total_memory() -> int | None:
+    """Bytes of physical memory of the machine, or None if the system does not say."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 def log_bytes_per_row(built: BuiltDiagram) -> int:
     """An upper estimate of the memory one logged row takes until the result is built:
     a reference to each output (a small array object, ~100 bytes, plus its data), the
