@@ -7,7 +7,8 @@ as in ``docs/robots.rst``), whose compiled-to-C run the URDF issue asks to be
 at least 20x faster than the numeric one (``--goal 20`` makes the script exit
 non-zero when the JIT row is slower than that).  The same built diagram
 (RBF inner loop, observer, admittance, ADP learner with its interval events)
-is simulated with RK4 at 1 ms by the numeric backend
+is simulated with RK4 (at the scenario's ``solver.dt``, 1 ms for the paper's;
+``--dt`` overrides it) by the numeric backend
 and by the compiled one (after an untimed run that traces it and builds
 its segments); the script prints both wall times, the ratio, the largest
 difference between the two results and the learned gains.
@@ -33,6 +34,8 @@ def main(argv=None):
                     help="simulated time [s]; 12 s is the reproduction's learning run")
     ap.add_argument("--jit", action="store_true", help="also time the JIT-compiled backend")
     ap.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
+    ap.add_argument("--dt", type=float, default=None,
+                    help="RK4 step [s] (default: the scenario's solver.dt)")
     ap.add_argument("--goal", type=float, default=None,
                     help="exit 1 unless numeric / (compiled + JIT) reaches this ratio")
     args = ap.parse_args(argv)
@@ -42,21 +45,22 @@ def main(argv=None):
 
         scenario = load_scenario(args.scenario)
     Q = float(scenario.get("cost.Q")[0]) if scenario is not None else 1.0
+    dt = args.dt or (float(scenario.get("solver.dt")) if scenario is not None else 1e-3)
     built = fig2_diagram(scenario, Q).build()
     n = built.leaf("robot").block.n if hasattr(built.leaf("robot").block, "n") else "?"
     t0 = time.perf_counter()
-    num = simulate(built, args.t_final, dt=1e-3, log_every=10)
+    num = simulate(built, args.t_final, dt=dt, log_every=10)
     t_num = time.perf_counter() - t0
     rows = [("numeric", t_num, num)]
     for jit in (False, True) if args.jit else (False,):
         t0 = time.perf_counter()
-        simulate(built, args.t_final, dt=1e-3, log_every=10, backend="compiled", jit=jit)
+        simulate(built, args.t_final, dt=dt, log_every=10, backend="compiled", jit=jit)
         first = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = simulate(built, args.t_final, dt=1e-3, log_every=10, backend="compiled", jit=jit)
+        res = simulate(built, args.t_final, dt=dt, log_every=10, backend="compiled", jit=jit)
         rows.append((f"compiled{' + JIT' if jit else ''} (first run {first:.1f} s)",
                      time.perf_counter() - t0, res))
-    print(f"Fig. 2 learning run, {n} joints, Q = {Q:g}, {args.t_final:g} s at RK4 1 ms, "
+    print(f"Fig. 2 learning run, {n} joints, Q = {Q:g}, {args.t_final:g} s at RK4 {dt * 1e3:g} ms, "
           f"{len(num.events.get('learner', []))} learner events")
     for name, wall, res in rows:
         diff = max(float(np.max(np.abs(res[k] - num[k]))) for k in num)
