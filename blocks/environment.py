@@ -247,7 +247,7 @@ class JointMassDampingStiffness(_PassiveCoefficients, Function):
         q, qd, tau, tau_other = u
         m = p.model.on(xp)
         load = p.damping @ qd + p.stiffness @ (q - p.q0)
-        rhs = tau - tau_other - m.C(q, qd) @ qd - m.G(q) - load
+        rhs = tau - tau_other - m.C_qd(q, qd) - m.G(q) - load
         qdd = xp.linalg.solve(m.M(q) + p.mass, rhs)
         return p.mass @ qdd + load, qdd
 

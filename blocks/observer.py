@@ -501,5 +501,5 @@ class MomentumObserver(Continuous):
         tau, q, qd = u
         m = p.model.on(xp)
         r = m.M(q) @ qd - p_hat  # momentum innovation y - y_hat
-        drive = tau + m.C(q, qd).T @ qd - m.G(q)  # eq. (17)
+        drive = tau + m.Ct_qd(q, qd) - m.G(q)  # eq. (17): C^T qd, without forming C
         return xp.concatenate((drive - tau_hat + p.L1 @ r, p.A_tau @ tau_hat + p.L2 @ r))

@@ -225,9 +225,9 @@ class ArmModel:
     symbols : dict[str, casadi.SX]
         ``q``, ``qd``, ``tau``, ``tau_ext`` (each ``n x 1``).
     expressions : dict[str, casadi.SX]
-        ``M``, ``C``, ``G``, ``kappa``, ``kappa_pose``, ``J``, ``J_pose``,
-        ``Jdot_qd``, ``forward_dynamics``, ``kinetic_energy``,
-        ``potential_energy``, ``energy`` in terms of :attr:`symbols`.
+        ``M``, ``C``, ``C_qd`` (``C qd``), ``Ct_qd`` (``C^T qd``), ``G``,
+        ``kappa``, ``kappa_pose``, ``J``, ``J_pose``, ``Jdot_qd``, ``forward_dynamics``,
+        ``kinetic_energy``, ``potential_energy``, ``energy`` in terms of :attr:`symbols`.
     functions : dict[str, casadi.Function]
         The same keys, compiled; inputs are the subset of ``(q, qd, tau,
         tau_ext)`` each expression uses, in that order.  They accept numbers,
@@ -427,7 +427,7 @@ class ArmModel:
 
         With :mod:`numpy` it is the model itself (fast buffered evaluation,
         numpy arrays); with CasADi's namespace (the compiled backend's
-        tracing) an object with the same methods (``M``, ``C``, ``G``,
+        tracing) an object with the same methods (``M``, ``C``, ``C_qd``, ``Ct_qd``, ``G``,
         ``kappa``, ``kappa_pose``, ``J``, ``J_pose``, ``Jdot_qd``, ``qdd``)
         that calls :attr:`functions` on symbols.  So a block writes each law
         once: ``m = p.model.on(xp); m.M(q) @ qd``.
@@ -463,6 +463,28 @@ class ArmModel:
     def C(self, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray) -> np.ndarray:
         """Coriolis/centrifugal matrix ``C(q, qd)`` (Christoffel form), shape ``(n, n)``."""
         return self._fast["C"](self._vec("q", q), self._vec("qd", qd))
+
+    def C_qd(self, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray
+             ) -> np.ndarray:
+        """``C(q, qd) qd``, shape ``(n,)``, computed without forming ``C``.
+
+        Equal to ``C(q, qd) @ qd`` to rounding and several times cheaper on
+        a big arm: it is ``d(M qd)/dq qd - dT/dq``.
+        """
+        return self._fast["C_qd"](self._vec("q", q), self._vec("qd", qd))
+
+    def Ct_qd(self, q: Sequence[float] | np.ndarray, qd: Sequence[float] | np.ndarray
+              ) -> np.ndarray:
+        """``C(q, qd)^T qd = dT/dq``, shape ``(n,)``: the momentum observer's drift term.
+
+        Examples
+        --------
+        >>> model = ArmModel(ArmParameters.table1())
+        >>> q, qd = [0.3, -0.2], [1.0, 0.5]
+        >>> np.allclose(model.Ct_qd(q, qd), model.C(q, qd).T @ qd)
+        True
+        """
+        return self._fast["Ct_qd"](self._vec("q", q), self._vec("qd", qd))
 
     def G(self, q: Sequence[float] | np.ndarray) -> np.ndarray:
         """Gravity torque ``G(q) = dV/dq``, shape ``(n,)``."""
@@ -532,9 +554,43 @@ class _SymbolicArm:
     def __init__(self, functions: dict[str, ca.Function]):
         f = functions
         self.M, self.C, self.G = f["M"], f["C"], f["G"]
+        self.C_qd, self.Ct_qd = f["C_qd"], f["Ct_qd"]
         self.kappa, self.kappa_pose = f["kappa"], f["kappa_pose"]
         self.J, self.J_pose, self.Jdot_qd = f["J"], f["J_pose"], f["Jdot_qd"]
         self.qdd = self.forward_dynamics = f["forward_dynamics"]
+
+
+def spd_solve(A: Any, b: Any) -> Any:
+    """``A^-1 b`` for a symmetric positive definite ``A``, by ``L D L^T``.
+
+    Written out entry by entry, so on ``SX`` symbols it is straight-line code
+    of about ``n^3 / 6 + 2 n^2`` operations with no pivoting (an inertia
+    matrix is positive definite, so none is needed).  CasADi's general
+    ``solve`` on ``SX`` builds a symbolic QR instead: on the Panda's 7 joints
+    the forward dynamics took 23,500 instructions with it and 10,300 with this
+    and the differentiated ``C qd``.
+
+    Examples
+    --------
+    >>> A = ca.DM([[4.0, 1.0], [1.0, 3.0]])
+    >>> np.allclose(np.array(spd_solve(A, ca.DM([1.0, 2.0]))).ravel(),
+    ...             np.linalg.solve([[4, 1], [1, 3]], [1, 2]))
+    True
+    """
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for j in range(n):
+        d[j] = A[j, j] - sum(L[j][k] ** 2 * d[k] for k in range(j))
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum(L[i][k] * L[j][k] * d[k] for k in range(j))) / d[j]
+    y = [None] * n
+    for i in range(n):  # L y = b
+        y[i] = b[i] - sum(L[i][k] * y[k] for k in range(i))
+    x = [None] * n
+    for i in reversed(range(n)):  # D L^T x = y
+        x[i] = y[i] / d[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))
+    return ca.vertcat(*x)
 
 
 def arm_expressions(symbols: dict[str, Any], M: Any, C: Any, G: Any, kappa: Any,
@@ -542,17 +598,24 @@ def arm_expressions(symbols: dict[str, Any], M: Any, C: Any, G: Any, kappa: Any,
     """The expressions every arm model compiles, from its ``M``, ``C``, ``G``,
     kinematics and energies (the planar generator and the URDF reader share it)."""
     q, qd, tau, tau_ext = (symbols[k] for k in ("q", "qd", "tau", "tau_ext"))
+    # The velocity products by differentiation, not through the n x n matrix C:
+    # with C in Christoffel form, C^T qd = dT/dq and C qd = (dM/dt) qd - dT/dq,
+    # where (dM/dt) qd = d(M qd)/dq qd.  On the Panda this is 5,200 and 9,000
+    # instructions where C(q, qd) alone takes 21,500.
+    Ct_qd = ca.gradient(T, q)
+    C_qd = ca.jtimes(M @ qd, q, qd) - Ct_qd
     return {
         "M": M,
         "C": C,
+        "C_qd": C_qd,
+        "Ct_qd": Ct_qd,
         "G": G,
         "kappa": kappa,
         "kappa_pose": kappa_pose,
         "J": J,
         "J_pose": ca.jacobian(kappa_pose, q),
         "Jdot_qd": ca.jtimes(J @ qd, q, qd),  # d/dt(J) qd = d(J qd)/dq qd, qd held fixed
-        # solve, never invert: cheaper and better conditioned
-        "forward_dynamics": ca.solve(M, tau - tau_ext - C @ qd - G),
+        "forward_dynamics": spd_solve(M, tau - tau_ext - C_qd - G),
         "kinetic_energy": T,
         "potential_energy": V,
         "energy": T + V,

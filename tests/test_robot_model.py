@@ -151,6 +151,40 @@ def test_coriolis_is_lagrangian(model: ArmModel) -> None:
         np.testing.assert_allclose(model.C(q, qd) @ qd, want, rtol=0, atol=FD_REL * scale)
 
 
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(1, 4), seed=st.integers(0, 2**32 - 1))
+def test_velocity_products_equal_the_matrix_forms(n: int, seed: int) -> None:
+    """C_qd and Ct_qd (by differentiation) against C @ qd and C.T @ qd, random arms."""
+    rng = np.random.default_rng(seed)
+    model = generate_arm_model(random_params(n, rng))
+    for _ in range(5):
+        q, qd = random_state(n, rng)
+        C = model.C(q, qd)
+        scale = np.abs(model.M(q)).max() * max(1.0, np.abs(qd).max()) ** 2
+        np.testing.assert_allclose(model.C_qd(q, qd), C @ qd, rtol=0, atol=1e-13 * scale)
+        np.testing.assert_allclose(model.Ct_qd(q, qd), C.T @ qd, rtol=0, atol=1e-13 * scale)
+
+
+@settings(max_examples=50, deadline=None)
+@given(n=st.integers(1, 8), seed=st.integers(0, 2**32 - 1))
+def test_spd_solve_matches_numpy(n: int, seed: int) -> None:
+    """The unpivoted L D L^T solve against LAPACK, on SPD matrices of condition up to 1e6."""
+    rng = np.random.default_rng(seed)
+    Q = np.linalg.qr(rng.normal(size=(n, n)))[0]
+    A = Q @ np.diag(np.logspace(0, rng.uniform(0, 6), n)) @ Q.T
+    A = 0.5 * (A + A.T)
+    b = rng.normal(size=n)
+    got = np.array(robot_model.spd_solve(ca.DM(A), ca.DM(b))).ravel()
+    want = np.linalg.solve(A, b)
+    cond = np.linalg.cond(A)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * cond * np.abs(want).max())
+    # and symbolically: the same numbers through an SX function
+    a, v = ca.SX.sym("a", n, n), ca.SX.sym("b", n)
+    f = ca.Function("f", [a, v], [robot_model.spd_solve(a, v)])
+    np.testing.assert_allclose(np.array(f(A, b)).ravel(), want, rtol=0,
+                               atol=1e-13 * cond * np.abs(want).max())
+
+
 def test_gravity_is_potential_gradient(model: ArmModel) -> None:
     rng = np.random.default_rng(4)
     p = model.params

@@ -104,7 +104,7 @@ def _errors(model: ArmModel, red, states: int = 10, seed: int = 0) -> dict[str, 
     data = red.createData()
     fid = red.getFrameId(model.params.tip)
     rng = np.random.default_rng(seed)
-    err = dict.fromkeys(("M", "Cqd", "G", "C", "kappa", "J"), 0.0)
+    err = dict.fromkeys(("M", "Cqd", "C_qd", "Ct_qd", "qdd", "G", "C", "kappa", "J"), 0.0)
     for _ in range(states):
         q, qd = rng.uniform(-np.pi, np.pi, model.n), rng.uniform(-2, 2, model.n)
         c = _config(red, q)
@@ -116,7 +116,12 @@ def _errors(model: ArmModel, red, states: int = 10, seed: int = 0) -> dict[str, 
         pin.computeJointJacobians(red, data, c)
         pin.framesForwardKinematics(red, data, c)
         J = pin.getFrameJacobian(red, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        tau, tau_ext = rng.normal(0, 10, model.n), rng.normal(0, 5, model.n)
+        qdd = pin.aba(red, data, c, qd, tau - tau_ext)
         got = {"M": (model.M(q), M), "Cqd": (model.C(q, qd) @ qd, Cqd), "G": (model.G(q), G),
+               "C_qd": (model.C_qd(q, qd), Cqd), "Ct_qd": (model.Ct_qd(q, qd), C.T @ qd),
+               # forward dynamics against Pinocchio's articulated-body algorithm
+               "qdd": (model.qdd(q, qd, tau, tau_ext), qdd),
                "C": (model.C(q, qd), C), "kappa": (model.kappa(q), data.oMf[fid].translation),
                "J": (model.functions["J_spatial"](q).full(), J)}
         for key, (a, b) in got.items():
