@@ -10,7 +10,10 @@ namespace handed to the blocks.  The result is two CasADi functions,
 (``y`` stacks every output port, row-major, in slot order), and from them a
 fixed-step RK4 segment ``x_k -> x_k+1`` repeated ``N`` times with
 ``mapaccum``: one call integrates a whole interval between discrete updates
-and returns the state and outputs at every step.  Discrete updates and
+and returns the state and outputs at every step.  When the log keeps every
+``log_every``-th step only, :meth:`CompiledDiagram.run_logged` calls the
+step at the kept rows and, between them, loops that return the last state
+only.  Discrete updates and
 scheduled events keep running in Python between segments (the numeric
 :class:`~admittance.diagrams.Engine` does them), so the step semantics are
 the numeric backend's exactly.
@@ -23,6 +26,7 @@ backend="compiled")`` then warns and runs the numeric backend instead.
 
 from __future__ import annotations
 
+import itertools
 import threading
 import warnings
 from typing import Any
@@ -103,6 +107,13 @@ class CompiledDiagram:
         Fig. 2 diagram (a 730 kB C file) gcc takes 1.6 / 11 / 16 s at -O0 /
         -O1 / -O2 and the step runs in 29 / 15 / 14 us; on the Panda's Fig. 2
         diagram (9.4 MB) -O0 takes 48 s and -O1 more than 14 minutes.
+        With ``graph="MX"`` ``"auto"`` is ``-O3``: that code is loops over
+        vectors (the networks' weights), which -O3 vectorizes, not
+        straight-line scalars; on the Panda's Fig. 2 diagram (550 kB of C)
+        gcc takes 5.3 s at -O1 and 8.0 s at -O3, and a simulated second
+        1.7 s at -O1 and 1.0 s at -O3 (``("-O3", "-march=native")`` gave
+        0.85 s, but a library tuned to this CPU must not be loaded on
+        another from a shared cache, so it is not the default).
     graph
         ``"SX"`` (scalar expression graph, the default: fastest for small
         blocks) or ``"MX"`` (matrix graph: keeps CasADi functions such as the
@@ -206,6 +217,8 @@ class CompiledDiagram:
         self._new_run_state()
         self.compile_info: CompileInfo | None = None
         self._chunk_functions: dict[int, ca.Function] = {}
+        self._quiet_functions: dict[int, ca.Function] = {}
+        self._advance: ca.Function | None = None
         if jit:
             self._load_library(jit_flags)
         else:
@@ -293,6 +306,49 @@ class CompiledDiagram:
         return ca.Function("rk4_step", [self.x, self.t, h, xdu, pp],
                            [x_next, self.outputs(self.t, self.x, xdu, pp)], self._opts)
 
+    def _rk4_advance(self) -> ca.Function:
+        """One RK4 step from ``(t_k, x_k)`` to ``x_k+1``, without the outputs."""
+        h = self.S.sym("h")
+        xdu, pp = self.xdu, self.p
+        x_next = rk4_step(lambda t, x: self.rhs(t, x, xdu, pp), self.t, self.x, h)
+        return ca.Function("rk4_advance", [self.x, self.t, h, xdu, pp], [x_next], self._opts)
+
+    def _quiet_function(self, k: int) -> ca.Function:
+        """``k`` steps that log nothing: ``(x0, t[1 x k], h, xd, p) -> (x_k, bad)``.
+
+        ``bad`` counts the non-finite entries of ``x_k``.  Each length is
+        built from four of the next shorter one, and the shortest from the
+        step itself, as plain calls: ``mapaccum`` would copy ``xd`` and
+        ``p`` once per step, and return every state, which the run between
+        two logged rows does not need.
+        """
+        x0, times, h = ca.MX.sym("x0", self.engine.nx), ca.MX.sym("t", 1, k), ca.MX.sym("h")
+        xdu, p = ca.MX.sym("xd", self.xdu.numel()), ca.MX.sym("p", self.p.numel())
+        smaller = [m for m in self.QUIET if m < k]
+        x = x0
+        if smaller:
+            inner, m = self._quiet(smaller[0]), smaller[0]
+            for j in range(k // m):
+                x = inner(x, times[:, j * m:(j + 1) * m], h, xdu, p)[0]
+        else:
+            advance = self._advance
+            for j in range(k):
+                x = advance(x, times[:, j], h, xdu, p)
+        bad = ca.sum1(ca.logic_not(ca.fabs(x) < ca.inf))
+        return ca.Function(f"rk4_quiet_{k}", [x0, times, h, xdu, p], [x, bad])
+
+    def _quiet(self, k: int) -> ca.Function:
+        """:meth:`_quiet_function` of ``k``, from the C library when there is one."""
+        fn = self._quiet_functions.get(k)
+        if fn is None:
+            with self._lock:
+                fn = self._quiet_functions.get(k)
+                if fn is None:
+                    if self._advance is None:
+                        self._advance = self._rk4_advance()
+                    fn = self._quiet_functions[k] = self._quiet_function(k)
+        return fn
+
     def _load_library(self, flags: tuple[str, ...] | str) -> None:
         """The step and one loop per chunk length from one C library (cached on disk).
 
@@ -300,19 +356,23 @@ class CompiledDiagram:
         which the step and the loops are generated deterministically: a hit
         skips building them, which costs more than the tracing itself.
         """
-        key = "\0".join(["rk4-segments-1", repr(self.CHUNKS), self.rhs.serialize(),
-                         self.outputs.serialize()])
+        key = "\0".join(["rk4-segments-2", repr(self.CHUNKS), repr(self.QUIET),
+                          self.rhs.serialize(), self.outputs.serialize()])
 
         def source() -> str:
             self.step = self._rk4_step()
-            return generate_source([self.step, *(self._loop(n) for n in self.CHUNKS
-                                                 if n > 1)], "admittance_rk4")
+            return generate_source([self.step, *(self._loop(n) for n in self.CHUNKS if n > 1),
+                                    *(self._quiet(k) for k in self.QUIET)], "admittance_rk4")
 
-        names = ["rk4_step", *(f"rk4_{n}" for n in self.CHUNKS if n > 1)]
+        if flags == "auto" and self.S is ca.MX:  # loops over vectors: see jit_flags
+            flags = ("-O3",)
+        names = ["rk4_step", *(f"rk4_{n}" for n in self.CHUNKS if n > 1),
+                 *(f"rk4_quiet_{k}" for k in self.QUIET)]
         loaded, self.compile_info = load_library(key, source, "admittance_rk4", names,
                                                  flags=flags)
         self.step = loaded["rk4_step"]
         self._chunk_functions = {n: loaded[f"rk4_{n}"] for n in self.CHUNKS if n > 1}
+        self._quiet_functions = {k: loaded[f"rk4_quiet_{k}"] for k in self.QUIET}
 
     def _used_discrete(self, dx: Any, y: Any) -> tuple[Any, Any]:
         """Replace the discrete-state inputs by the entries the functions read.
@@ -345,6 +405,9 @@ class CompiledDiagram:
     # Fig. 2 step: 0.02 s for 64 steps, 0.18 s for 256, 2.0 s for 1024), while
     # a call costs a few microseconds, negligible against 256 steps.
     CHUNKS = (256, 64, 16, 4, 1)
+    #: The lengths of the runs that log nothing (:meth:`run_logged`), each four
+    #: of the next: the steps between two logged rows take a few calls.
+    QUIET = (256, 64, 16, 4, 1)
 
     def verify(self, t: float, x: np.ndarray) -> None:
         """Compare the traced functions with the numeric engine at ``(t, x)``.
@@ -512,6 +575,65 @@ class CompiledDiagram:
         xs = np.concatenate(xs_parts)
         states = np.concatenate([x0.reshape(1, -1), xs[:-1]])
         return times, states, np.concatenate(ys_parts), xs[-1].copy()
+
+    def quiet_segment(self, k: int) -> BufferedFunction:
+        """:meth:`_quiet_function` of length ``k`` evaluated on buffers."""
+        key = -k  # the quiet runs share the buffer table with the segments
+        if key not in self._segments:
+            self._segments[key] = BufferedFunction(self._quiet(k))
+        return self._segments[key]
+
+    def run_logged(self, x0: np.ndarray, times: np.ndarray, h: float, first_step: int,
+                   log_every: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                            bool]:
+        """Integrate ``len(times)`` steps from ``x0`` and keep only the rows a log
+        keeps: the first, and those whose global step number (``first_step`` +
+        row) is a multiple of ``log_every``.
+
+        ``times`` are the steps' start times, evenly spaced by ``h``.
+        Returns the kept rows' indices, their states ``(k, nx)`` and outputs
+        ``(k, ny)``, the final state, and whether everything computed stayed
+        finite: the kept rows' outputs and the state after every run of
+        steps between them (a non-finite value anywhere in a step reaches
+        the state it ends in; only an output that feeds no state and is
+        non-finite between two kept rows and not at them goes unseen, where
+        the numeric backend, evaluating every output at every stage, would
+        stop).  With ``log_every == 1`` it is
+        :meth:`run_segment`; else each kept row is one call of the step,
+        and the steps up to the next kept row run in the :attr:`QUIET`
+        lengths, which return the final state only, so nothing is copied
+        for the rows the log drops (on the 7-joint Fig. 2 loop, 6,972
+        states, that copying took a fifth of the compiled run).
+        """
+        n = len(times)
+        if log_every == 1:  # every row is kept: the segments return them all
+            _, states, ys, x_end = self.run_segment(x0, float(times[0]), h, n)
+            ok = bool(np.isfinite(x_end).all() and np.isfinite(ys).all())
+            return np.arange(n), states, ys, x_end, ok
+        first = (-first_step) % log_every
+        kept = np.unique(np.concatenate([[0], np.arange(first, n, log_every)]))
+        bounds = np.append(kept, n)
+        xdu, p = self.discrete_values(), self.p_value
+        if 0 not in self._segments:  # the step itself: no mapaccum around one step
+            self._segments[0] = BufferedFunction(self.step)
+        step = self._segments[0]
+        states = np.empty((len(kept), self.engine.nx))
+        ys = np.empty((len(kept), self.offsets[-1]))
+        x, ok = np.asarray(x0, dtype=float), True
+        for r, (a, b) in enumerate(itertools.pairwise(bounds)):
+            states[r] = x
+            x_next, y = step(x, times[a:a + 1], h, xdu, p)
+            ys[r] = y
+            x = x_next
+            done = a + 1
+            for k in self.QUIET:
+                while b - done >= k:
+                    x, bad = self.quiet_segment(k)(x, times[done:done + k], h, xdu, p)
+                    ok = ok and bad[0] == 0
+                    done += k
+        x = np.array(x, dtype=float)  # a copy: the buffers are overwritten by the next call
+        ok = ok and bool(np.isfinite(x).all() and np.isfinite(ys).all())
+        return kept, states, ys, x, ok
 
     def output_row(self, t: float, x: np.ndarray, p_value: np.ndarray | None = None
                    ) -> np.ndarray:

@@ -611,24 +611,25 @@ def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: 
         x = sched.update(engine, log, ta, x)
         n, h, t_end = sched.steps(ta, tb, dt)
         shift = tb - t_end
+        times = ta + h * np.arange(n)
+        # only the rows the log keeps come back (the first, every log_every-th step)
+        m = n - 1 if shift else n
+        kept, states, ys, x_new, ok = compiled.run_logged(x, times[:m], h, step, log_every) \
+            if m else (np.zeros(0, dtype=int), np.zeros((0, x.size)), None, x, True)
         if shift:  # a source jumps at tb: the last step runs just before it (left limit)
-            last_start = ta + (n - 1) * h
-            parts = [compiled.run_segment(x, ta, h, n - 1)] if n > 1 else []
-            x_last = parts[0][3] if parts else x
-            _, s1, y1, x_new = compiled.run_segment(x_last, last_start - shift, h, 1)
-            parts.append((np.array([last_start]), s1, y1, x_new))
-            times, states, ys = (np.concatenate([p_[k] for p_ in parts]) for k in range(3))
-        else:
-            times, states, ys, x_new = compiled.run_segment(x, ta, h, n)
-        if not (np.isfinite(x_new).all() and np.isfinite(ys).all()):
+            _, s1, y1, x_new, ok1 = compiled.run_logged(x_new, times[-1:] - shift, h,
+                                                        step + n - 1, 1)
+            ok = ok and ok1
+            if n == 1 or (step + n - 1) % log_every == 0:
+                kept, states = np.append(kept, n - 1), np.vstack([states, s1])
+                ys = y1 if ys is None else np.vstack([ys, y1])
+        if not ok:
             # rerun the segment numerically: its checks name the block and port
             run_rk4(engine, log, x, ta, tb, [], dt, log_every)
             raise SimulationError(f"the compiled backend produced a non-finite value between "
                                   f"t = {ta:.9g} and {tb:.9g} s that the numeric backend "
                                   "does not reproduce", time=ta)
-        keep = ((step + np.arange(n)) % log_every == 0)
-        keep[0] = True
-        log.add_chunk(times[keep], states[keep], ys[keep])
+        log.add_chunk(times[kept], states, ys)
         step += n
         nfev += 4 * n
         x = x_new

@@ -6,6 +6,8 @@ import warnings
 import casadi as ca
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from admittance.blocks import (
     Constant,
@@ -357,3 +359,76 @@ def test_cvodes_follows_each_value_of_a_symbolic_parameter():
         err = float(np.max(np.abs(cv["robot.q"][-1] - rk["robot.q"][-1])))
         print(f"stiffness {k:g}: CVODES vs RK4 1 ms {err:.1e} rad")
         assert err < 1e-7  # RK4's own error at 1 ms is ~1e-9 here
+
+
+# -- logged rows only (CompiledDiagram.run_logged) ---------------------------------------
+
+_LIBRARY = None
+
+
+def _library_built():
+    global _LIBRARY
+    if _LIBRARY is None:
+        _LIBRARY = library_diagram().build()
+    return _LIBRARY
+
+
+@settings(max_examples=12, deadline=None)
+@given(log_every=st.integers(1, 70), dt=st.sampled_from([1e-3, 7e-4, 2.3e-3]),
+       graph=st.sampled_from(["SX", "MX"]))
+def test_logged_rows_equal_the_numeric_log_for_any_log_every(log_every, dt, graph):
+    """Source jumps (the step at 0.2 s), updates every 0.05 and 0.1 s, any stride: the
+    compiled log keeps the numeric log's rows, times and values."""
+    built = _library_built()
+    a = simulate(built, 0.7, dt=dt, log_every=log_every)
+    b = simulate(built, 0.7, dt=dt, log_every=log_every, backend="compiled", graph=graph)
+    assert b.meta["backend"] == "compiled"
+    np.testing.assert_array_equal(a.t, b.t)
+    for name in a:
+        np.testing.assert_allclose(b[name], a[name], rtol=0, atol=1e-12, err_msg=name)
+    for name in a.states:
+        np.testing.assert_allclose(b.states[name], a.states[name], rtol=0, atol=1e-12)
+
+
+def test_run_logged_returns_the_kept_rows_of_the_full_segment():
+    """run_logged against run_segment on one interval: the same rows, bit for bit, and
+    the same final state; the first row is kept whatever the phase."""
+    compiled = CompiledDiagram(_library_built())
+    x0 = compiled.engine.initial_state()
+    h, n = 1e-3, 37
+    times = 0.01 + h * np.arange(n)
+    _, states, ys, x_end = compiled.run_segment(x0, 0.01, h, n)
+    for first_step, every in [(0, 5), (3, 5), (12, 1), (1, 100), (0, 37)]:
+        kept, s, y, x, ok = compiled.run_logged(x0, times, h, first_step, every)
+        want = [0, *[i for i in range(1, n) if (first_step + i) % every == 0]]
+        assert ok and kept.tolist() == want
+        np.testing.assert_array_equal(s, states[want])
+        np.testing.assert_array_equal(y, ys[want])
+        np.testing.assert_allclose(x, x_end, rtol=0, atol=1e-15)
+
+
+def test_a_nan_between_logged_rows_is_caught_and_located():
+    """A non-finite state reached between two logged rows ends the run with the step
+    located by the numeric re-run, as with every row logged."""
+    from admittance.blocks import SimulationError
+
+    class Blowup(Function):  # dx/dt = 1 / (0.5 - t): x = -log(0.5 - t), NaN after 0.5
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            self.add_input("u", shape=())
+            self.add_output("y", shape=())
+
+        def output(self, t, u, p, xp):
+            return xp.log(0.5 - u[0])
+
+    d = Diagram("blowup")
+    clock, one, f = d.add(Integrator(name="clock"), Constant(1.0, name="one"),
+                          Blowup(name="f"))
+    x = d.add(Integrator(name="x"))
+    d.connect(one.outputs.y, clock.inputs.u)
+    d.connect(clock.outputs.y, f.inputs.u)
+    d.connect(f.outputs.y, x.inputs.u)
+    with np.errstate(invalid="ignore", divide="ignore"), \
+            pytest.raises(SimulationError) as info:
+        simulate(d, 1.0, backend="compiled", log_every=25)
+    assert info.value.block == "f" and 0.499 <= info.value.time <= 0.501
