@@ -361,10 +361,14 @@ class RBFController(Continuous):
         if derivative:
             # -gamma (Z a^T + sigma W), with -gamma folded into the short vector a
             # and into one coefficient of W: three operations per weight, not four
+            # The outer products Z a^T as kron(a^T, Z): the same numbers, but in C a
+            # loop over Z for each entry of a, where a matrix product of a column by
+            # a row runs an inner loop of length one per weight (a third of the
+            # 7-joint loop's compiled time).
             am, ac, ag = -p.gamma_M * flat(s @ vd.T), -p.gamma_C * flat(s @ v.T), -p.gamma_G * s
-            dm = ca.reshape(zq @ am.T, -1, 1) - (p.gamma_M * p.sigma_M) * x[:a]
-            dc = ca.reshape(zc @ ac.T, -1, 1) - (p.gamma_C * p.sigma_C) * x[a:b]
-            dg = ca.reshape(zq @ ag.T, -1, 1) - (p.gamma_G * p.sigma_G) * x[b:]
+            dm = ca.reshape(ca.kron(am.T, zq), -1, 1) - (p.gamma_M * p.sigma_M) * x[:a]
+            dc = ca.reshape(ca.kron(ac.T, zc), -1, 1) - (p.gamma_C * p.sigma_C) * x[a:b]
+            dg = ca.reshape(ca.kron(ag.T, zq), -1, 1) - (p.gamma_G * p.sigma_G) * x[b:]
             return ca.vertcat(dm, dc, dg)
         M = ca.reshape(zq.T @ ca.reshape(x[:a], nq, n * n), n, n).T
         C = ca.reshape(zc.T @ ca.reshape(x[a:b], nc, n * n), n, n).T
@@ -393,20 +397,23 @@ class RBFController(Continuous):
             found = self._compiled[key] = (p.q_layer, p.qd_layer, _Packed(out), _Packed(der))
         return found[2], found[3]
 
-    def _functions(self, p: Any, kind: Any) -> tuple[ca.Function, ca.Function]:
+    def _functions(self, p: Any, kind: Any, norms: bool = True
+                   ) -> tuple[ca.Function, ca.Function]:
         """The packed output and derivative of the layers in ``p``, on ``kind`` (SX or MX)
-        symbols (see :meth:`_numeric` for the packing)."""
+        symbols (see :meth:`_numeric` for the packing); without the weight norms at the
+        end of the output when ``norms`` is false."""
         n, nx = self._n, sum(self._sizes)
         sym = kind.sym("z", nx + 8 * n + 6)
         cuts = np.cumsum([0, nx, *[n] * 8, 6])
         x, *u, K, lam, gains = (sym[int(a):int(b)] for a, b in itertools.pairwise(cuts))
         par = types.SimpleNamespace(q_layer=p.q_layer, qd_layer=p.qd_layer, K=K, Lambda=lam,
                                     **{g: gains[i] for i, g in enumerate(_GAINS)})
-        tau, M, C, G, s, norms = self._symbolic(x, u, par, derivative=False)
+        tau, M, C, G, s, weight_norms = self._symbolic(x, u, par, derivative=False)
         # never_inline: a traced diagram calls them as one node each (see _traced)
         opts = {"never_inline": True}
         out = ca.Function("rbf_output", [sym], [ca.vertcat(
-            tau, ca.reshape(M.T, -1, 1), ca.reshape(C.T, -1, 1), G, s, norms)], opts)
+            tau, ca.reshape(M.T, -1, 1), ca.reshape(C.T, -1, 1), G, s,
+            *([weight_norms] if norms else []))], opts)
         der = ca.Function("rbf_derivative", [sym], [self._symbolic(x, u, par, True)], opts)
         return out, der
 
@@ -418,7 +425,8 @@ class RBFController(Continuous):
         key = ("kernels", kind.__name__, id(p.q_layer), id(p.qd_layer))
         found = self._compiled.get(key)
         if found is None:
-            found = self._compiled[key] = (p.q_layer, p.qd_layer, *self._functions(p, kind))
+            found = self._compiled[key] = (p.q_layer, p.qd_layer,
+                                           *self._functions(p, kind, norms=False))
         return found[2], found[3]
 
     def _traced(self, x: Any, u: tuple, p: Any, derivative: bool) -> Any:
@@ -441,9 +449,14 @@ class RBFController(Continuous):
             return der(packed)
         y = out(packed)
         n, nn = self._n, self._n * self._n
+        # The weight norms outside the call: the graph then drops them where only
+        # tau is used (every RK4 stage), where in the call they cost 3 x 6,860
+        # multiply-adds a stage on 7 joints (an eighth of the compiled step).
+        a, b = self._cuts
+        norms = ca.vertcat(ca.norm_2(x[:a]), ca.norm_2(x[a:b]), ca.norm_2(x[b:]))
         return (y[:n], ca.reshape(y[n:n + nn], n, n).T,
                 ca.reshape(y[n + nn:n + 2 * nn], n, n).T, y[n + 2 * nn:2 * n + 2 * nn],
-                y[2 * n + 2 * nn:3 * n + 2 * nn], y[-3:])
+                y[2 * n + 2 * nn:3 * n + 2 * nn], norms)
 
     # -- block methods ----------------------------------------------------------------
     def output(self, t, x, u, p, xp):
