@@ -87,7 +87,7 @@ import casadi as ca
 
 from admittance.blocks.errors import AdmittanceError
 
-__all__ = ["LARGE_SOURCE", "CacheSecurityError", "CacheWarning", "CompileInfo",
+__all__ = ["LARGE_SOURCE", "O3_SOURCE", "CacheSecurityError", "CacheWarning", "CompileInfo",
            "CompileWarning", "CompilerError", "cache_dir", "cached_library",
            "compile_functions", "find_compiler", "generate_source", "load_library"]
 
@@ -157,6 +157,10 @@ def find_compiler() -> list[str]:
 #: grows faster than linearly with the size of one straight-line function:
 #: 0.7 MB took 11 s at -O1, 10.9 MB more than 17 minutes).
 LARGE_SOURCE = 4_000_000
+
+#: ``flags="auto-O3"`` compiles at ``-O3`` up to this many characters, then as
+#: ``"auto"`` does (the Panda's Fig. 2 matrix graph, 550 kB: 8.0 s at -O3).
+O3_SOURCE = 2_000_000
 
 
 class CompileWarning(UserWarning):
@@ -355,6 +359,9 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
                    ) -> CompileInfo:
     """The shared library for ``key``, compiled from ``source()`` if the cache lacks it.
 
+    ``flags="auto-O3"`` compiles a source of up to :data:`O3_SOURCE` at
+    ``-O3`` (for code that is loops over vectors, which -O3 vectorizes), a
+    larger one as ``"auto"`` does.
     ``flags="auto"`` compiles at ``-O1``, or at ``-O0`` when the source is
     larger than :data:`LARGE_SOURCE` (gcc took 48 s at -O0 for the 9.4 MB of
     the Panda's Fig. 2 diagram, and had not finished after 14 minutes at
@@ -386,10 +393,11 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
     # a loop, an integer where a pointer is expected: a warning in gcc < 14,
     # an error in gcc >= 14 unless this diagnostic is switched off.
     auto = isinstance(flags, str)
-    if auto and flags != "auto":
-        raise ValueError(f"flags must be a sequence of compiler flags or 'auto', got {flags!r}")
+    if auto and flags not in ("auto", "auto-O3"):
+        raise ValueError("flags must be a sequence of compiler flags, 'auto' or 'auto-O3', "
+                         f"got {flags!r}")
     command = [*compiler, "-shared", "-fPIC", "-Wno-int-conversion",
-               *(["<auto>"] if auto else flags)]
+               *([f"<{flags}>"] if auto else flags)]
     digest = hashlib.sha256("\0".join([ca.__version__, *command, key]).encode()).hexdigest()
     requested = Path(directory) if directory is not None else cache_dir()
     try:
@@ -408,7 +416,9 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
                             f"{requested}: {exc}") from exc
     text = source()
     if auto:
-        command = [*command[:-1], "-O0" if len(text) > LARGE_SOURCE else "-O1"]
+        level = ("-O3" if flags == "auto-O3" and len(text) <= O3_SOURCE else
+                 "-O0" if len(text) > LARGE_SOURCE else "-O1")
+        command = [*command[:-1], level]
     if len(text) > LARGE_SOURCE:
         how = ("it is compiled at -O0, which takes about a minute where -O1 takes many "
                "(measured: 48 s against more than 14 minutes for 9.4 MB); the code then runs "

@@ -107,7 +107,8 @@ class CompiledDiagram:
         Fig. 2 diagram (a 730 kB C file) gcc takes 1.6 / 11 / 16 s at -O0 /
         -O1 / -O2 and the step runs in 29 / 15 / 14 us; on the Panda's Fig. 2
         diagram (9.4 MB) -O0 takes 48 s and -O1 more than 14 minutes.
-        With ``graph="MX"`` ``"auto"`` is ``-O3``: that code is loops over
+        With ``graph="MX"`` ``"auto"`` is ``-O3`` (up to
+        :data:`~admittance.diagrams.codegen.O3_SOURCE`, 2 MB): that code is loops over
         vectors (the networks' weights), which -O3 vectorizes, not
         straight-line scalars; on the Panda's Fig. 2 diagram (550 kB of C)
         gcc takes 5.3 s at -O1 and 8.0 s at -O3, and a simulated second
@@ -365,7 +366,7 @@ class CompiledDiagram:
                                     *(self._quiet(k) for k in self.QUIET)], "admittance_rk4")
 
         if flags == "auto" and self.S is ca.MX:  # loops over vectors: see jit_flags
-            flags = ("-O3",)
+            flags = "auto-O3"
         names = ["rk4_step", *(f"rk4_{n}" for n in self.CHUNKS if n > 1),
                  *(f"rk4_quiet_{k}" for k in self.QUIET)]
         loaded, self.compile_info = load_library(key, source, "admittance_rk4", names,

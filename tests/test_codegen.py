@@ -199,6 +199,39 @@ def test_auto_flags_compile_a_large_source_at_O0_and_cache_it(jit_cache_dir, mon
         cg.cached_library("x", source, "x", flags="-O2")
 
 
+@needs_cc
+def test_auto_O3_flags_follow_the_source_size(jit_cache_dir, monkeypatch):
+    """flags='auto-O3' (the matrix graph's default): -O3 up to O3_SOURCE, then as 'auto'
+    (-O1, and -O0 beyond LARGE_SOURCE); a key of its own, apart from 'auto'."""
+    import subprocess
+
+    import admittance.diagrams.codegen as cg
+
+    ran = []
+    real_run = subprocess.run
+
+    def spy(command, *args, **kwargs):
+        ran.append(command)
+        return real_run(command, *args, **kwargs)
+
+    monkeypatch.setattr(cg.subprocess, "run", spy)
+    f = square_plus(7.0)
+    source = lambda: cg.generate_source([f], "auto_o3")  # noqa: E731
+    small = cg.cached_library("o3", source, "auto_o3", flags="auto-O3")
+    assert ran[-1][-4] == "-O3" and not small.cached
+    other = cg.cached_library("o3", source, "auto_o3", flags="auto")
+    assert other.library != small.library and ran[-1][-4] == "-O1"
+    monkeypatch.setattr(cg, "O3_SOURCE", 10)
+    cg.cached_library("o3-mid", source, "auto_o3_mid", flags="auto-O3")
+    assert ran[-1][-4] == "-O1"
+    monkeypatch.setattr(cg, "LARGE_SOURCE", 10)
+    with pytest.warns(cg.CompileWarning, match="compiled at -O0"):
+        cg.cached_library("o3-big", source, "auto_o3_big", flags="auto-O3")
+    assert ran[-1][-4] == "-O0"
+    with pytest.raises(ValueError, match="'auto' or 'auto-O3'"):
+        cg.cached_library("x", source, "x", flags="-O2")
+
+
 def test_a_compiler_that_cannot_run_or_a_cache_that_cannot_be_written_falls_back(
         jit_cache_dir, tmp_path, monkeypatch):
     d = _sampled_loop().build()
