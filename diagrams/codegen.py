@@ -87,9 +87,23 @@ import casadi as ca
 
 from admittance.blocks.errors import AdmittanceError
 
-__all__ = ["LARGE_SOURCE", "O3_SOURCE", "CacheSecurityError", "CacheWarning", "CompileInfo",
-           "CompileWarning", "CompilerError", "cache_dir", "cached_library",
-           "compile_functions", "find_compiler", "generate_source", "load_library"]
+__all__ = [
+    "LARGE_SOURCE",
+    "NATIVE_FLAGS",
+    "O3_SOURCE",
+    "CacheSecurityError",
+    "CacheWarning",
+    "CompileInfo",
+    "CompileWarning",
+    "CompilerError",
+    "cache_dir",
+    "cached_library",
+    "compile_functions",
+    "cpu_identity",
+    "find_compiler",
+    "generate_source",
+    "load_library",
+]
 
 
 class CompilerError(AdmittanceError, RuntimeError):
@@ -161,6 +175,35 @@ LARGE_SOURCE = 4_000_000
 #: ``flags="auto-O3"`` compiles at ``-O3`` up to this many characters, then as
 #: ``"auto"`` does (the Panda's Fig. 2 matrix graph, 550 kB: 8.0 s at -O3).
 O3_SOURCE = 2_000_000
+
+
+def cpu_identity() -> str | None:
+    """This machine's processor as ``/proc/cpuinfo`` describes it (vendor, family,
+    model, feature flags), or ``None`` where there is no such file.
+
+    A library compiled for the CPU it is built on (``-march=native``) is keyed
+    by it, so a cache folder shared by several machines (a home directory on
+    a cluster) never hands one CPU's library to another.
+    """
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        return None
+    keys = ("vendor_id", "cpu family", "model", "model name", "flags",  # x86
+            "CPU implementer", "CPU architecture", "CPU part", "Features")  # arm
+    found: dict[str, str] = {}
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key in keys and key not in found:
+            found[key] = value.strip()
+    return repr(sorted(found.items())) if found else None
+
+
+#: What ``flags="auto-O3"`` adds to ``-O3`` where :func:`cpu_identity` is known:
+#: the CPU's own instructions (AVX2 and the like), without fusing multiplies and
+#: adds, so the results stay those of the separate operations CasADi wrote.
+NATIVE_FLAGS = ("-march=native", "-ffp-contract=off")
 
 
 class CompileWarning(UserWarning):
@@ -361,7 +404,9 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
 
     ``flags="auto-O3"`` compiles a source of up to :data:`O3_SOURCE` at
     ``-O3`` (for code that is loops over vectors, which -O3 vectorizes), a
-    larger one as ``"auto"`` does.
+    larger one as ``"auto"`` does; where :func:`cpu_identity` is known it
+    adds :data:`NATIVE_FLAGS` and keys the library by the CPU too (and
+    compiles without them if the compiler refuses them).
     ``flags="auto"`` compiles at ``-O1``, or at ``-O0`` when the source is
     larger than :data:`LARGE_SOURCE` (gcc took 48 s at -O0 for the 9.4 MB of
     the Panda's Fig. 2 diagram, and had not finished after 14 minutes at
@@ -398,7 +443,11 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
                          f"got {flags!r}")
     command = [*compiler, "-shared", "-fPIC", "-Wno-int-conversion",
                *([f"<{flags}>"] if auto else flags)]
-    digest = hashlib.sha256("\0".join([ca.__version__, *command, key]).encode()).hexdigest()
+    cpu = cpu_identity() if flags == "auto-O3" or any(
+        "native" in f for f in ([] if auto else flags)) else None
+    native = flags == "auto-O3" and cpu is not None
+    digest = hashlib.sha256("\0".join([ca.__version__, *command, key,
+                                        *([cpu] if cpu else [])]).encode()).hexdigest()
     requested = Path(directory) if directory is not None else cache_dir()
     try:
         folder = _private_folder(requested)
@@ -416,9 +465,10 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
                             f"{requested}: {exc}") from exc
     text = source()
     if auto:
-        level = ("-O3" if flags == "auto-O3" and len(text) <= O3_SOURCE else
-                 "-O0" if len(text) > LARGE_SOURCE else "-O1")
-        command = [*command[:-1], level]
+        o3 = flags == "auto-O3" and len(text) <= O3_SOURCE
+        level = ["-O3", *(NATIVE_FLAGS if native else ())] if o3 else \
+            ["-O0" if len(text) > LARGE_SOURCE else "-O1"]
+        command = [*command[:-1], *level]
     if len(text) > LARGE_SOURCE:
         how = ("it is compiled at -O0, which takes about a minute where -O1 takes many "
                "(measured: 48 s against more than 14 minutes for 9.4 MB); the code then runs "
@@ -436,6 +486,11 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
             out = Path(tmp) / f"{name}{suffix}"
             proc = subprocess.run([*command, "-o", str(out), str(src)], capture_output=True,
                                   text=True, check=False)
+            if proc.returncode != 0 and NATIVE_FLAGS[0] in command and auto:
+                # a compiler that does not know -march=native (some clang on arm)
+                command = [c for c in command if c not in NATIVE_FLAGS]
+                proc = subprocess.run([*command, "-o", str(out), str(src)],
+                                      capture_output=True, text=True, check=False)
             if proc.returncode != 0:
                 raise CompilerError(f"{' '.join(command)} failed on the generated code "
                                     f"(exit {proc.returncode}): {proc.stderr.strip()[:2000]}")

@@ -112,9 +112,10 @@ class CompiledDiagram:
         vectors (the networks' weights), which -O3 vectorizes, not
         straight-line scalars; on the Panda's Fig. 2 diagram (550 kB of C)
         gcc takes 5.3 s at -O1 and 8.0 s at -O3, and a simulated second
-        1.7 s at -O1 and 1.0 s at -O3 (``("-O3", "-march=native")`` gave
-        0.85 s, but a library tuned to this CPU must not be loaded on
-        another from a shared cache, so it is not the default).
+        1.7 s at -O1 and 1.0 s at -O3.  On Linux it also compiles for this
+        CPU (:data:`~admittance.diagrams.codegen.NATIVE_FLAGS`, the library
+        keyed by the CPU, so a shared cache never hands it to another one):
+        the Panda's step 22 % faster, measured interleaved in one process.
     graph
         ``"SX"`` (scalar expression graph, the default: fastest for small
         blocks) or ``"MX"`` (matrix graph: keeps CasADi functions such as the

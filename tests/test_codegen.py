@@ -218,18 +218,52 @@ def test_auto_O3_flags_follow_the_source_size(jit_cache_dir, monkeypatch):
     f = square_plus(7.0)
     source = lambda: cg.generate_source([f], "auto_o3")  # noqa: E731
     small = cg.cached_library("o3", source, "auto_o3", flags="auto-O3")
-    assert ran[-1][-4] == "-O3" and not small.cached
+    assert "-O3" in ran[-1] and not small.cached
+    native = cg.cpu_identity() is not None
+    assert ("-march=native" in ran[-1]) == native  # the CPU's instructions where it is known
     other = cg.cached_library("o3", source, "auto_o3", flags="auto")
-    assert other.library != small.library and ran[-1][-4] == "-O1"
+    assert other.library != small.library and "-O1" in ran[-1] and "-O3" not in ran[-1]
     monkeypatch.setattr(cg, "O3_SOURCE", 10)
     cg.cached_library("o3-mid", source, "auto_o3_mid", flags="auto-O3")
-    assert ran[-1][-4] == "-O1"
+    assert "-O1" in ran[-1] and "-O3" not in ran[-1]
     monkeypatch.setattr(cg, "LARGE_SOURCE", 10)
     with pytest.warns(cg.CompileWarning, match="compiled at -O0"):
         cg.cached_library("o3-big", source, "auto_o3_big", flags="auto-O3")
-    assert ran[-1][-4] == "-O0"
+    assert "-O0" in ran[-1] and "-O1" not in ran[-1]
     with pytest.raises(ValueError, match="'auto' or 'auto-O3'"):
         cg.cached_library("x", source, "x", flags="-O2")
+
+
+@needs_cc
+def test_native_libraries_are_keyed_by_the_cpu_and_fall_back(jit_cache_dir, monkeypatch):
+    """'auto-O3' with a known CPU: another CPU gets a library of its own (never one built
+    for different instructions); a compiler refusing -march=native still compiles."""
+    import subprocess
+
+    import admittance.diagrams.codegen as cg
+
+    monkeypatch.setattr(cg, "cpu_identity", lambda: "cpu A")
+    f = square_plus(9.0)
+    source = lambda: cg.generate_source([f], "native")  # noqa: E731
+    a = cg.cached_library("native", source, "native", flags="auto-O3")
+    assert cg.cached_library("native", source, "native", flags="auto-O3").cached
+    monkeypatch.setattr(cg, "cpu_identity", lambda: "cpu B")
+    b = cg.cached_library("native", source, "native", flags="auto-O3")
+    assert b.library != a.library and not b.cached
+    ran = []
+    real_run = subprocess.run
+
+    def refuses_native(command, *args, **kwargs):
+        ran.append(command)
+        if "-march=native" in command:
+            return subprocess.CompletedProcess(command, 1, "", "unknown -march=native")
+        return real_run(command, *args, **kwargs)
+
+    monkeypatch.setattr(cg, "cpu_identity", lambda: "cpu C")
+    monkeypatch.setattr(cg.subprocess, "run", refuses_native)
+    loaded, _ = cg.load_library("native", source, "native", [f.name()], flags="auto-O3")
+    assert "-march=native" in ran[0] and "-march=native" not in ran[-1] and "-O3" in ran[-1]
+    assert float(loaded[f.name()](2.0)) == 13.0
 
 
 def test_a_compiler_that_cannot_run_or_a_cache_that_cannot_be_written_falls_back(

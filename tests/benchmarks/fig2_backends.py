@@ -10,7 +10,8 @@ non-zero when the JIT row is slower than that).  The same built diagram
 is simulated with RK4 (at the scenario's ``solver.dt``, 1 ms for the paper's;
 ``--dt`` overrides it) by the numeric backend
 and by the compiled one (after an untimed run that traces it and builds
-its segments); the script prints both wall times, the ratio, the largest
+its segments); with ``--repeat N`` each backend runs N times in turns and its
+fastest run counts.  The script prints the wall times, the ratios, the largest
 difference between the two results and the learned gains.
 """
 
@@ -36,6 +37,9 @@ def main(argv=None):
     ap.add_argument("--scenario", help="scenario TOML file (default: the paper's)")
     ap.add_argument("--dt", type=float, default=None,
                     help="RK4 step [s] (default: the scenario's solver.dt)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="time each backend this many times, in turns, and keep each one's "
+                         "fastest (a shared machine's speed drifts within a minute)")
     ap.add_argument("--goal", type=float, default=None,
                     help="exit 1 unless numeric / (compiled + JIT) reaches this ratio")
     args = ap.parse_args(argv)
@@ -48,20 +52,26 @@ def main(argv=None):
     dt = args.dt or (float(scenario.get("solver.dt")) if scenario is not None else 1e-3)
     built = fig2_diagram(scenario, Q).build()
     n = built.leaf("robot").block.n if hasattr(built.leaf("robot").block, "n") else "?"
-    t0 = time.perf_counter()
-    num = simulate(built, args.t_final, dt=dt, log_every=10)
-    t_num = time.perf_counter() - t0
-    rows = [("numeric", t_num, num)]
-    for jit in (False, True) if args.jit else (False,):
+    backends = [("numeric", {})] + [
+        ("compiled + JIT" if jit else "compiled", {"backend": "compiled", "jit": jit})
+        for jit in ((False, True) if args.jit else (False,))]
+    first = {}
+    for name, opts in backends[1:]:  # traces, and compiles (or loads the cached library)
         t0 = time.perf_counter()
-        simulate(built, args.t_final, dt=dt, log_every=10, backend="compiled", jit=jit)
-        first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        res = simulate(built, args.t_final, dt=dt, log_every=10, backend="compiled", jit=jit)
-        rows.append((f"compiled{' + JIT' if jit else ''} (first run {first:.1f} s)",
-                     time.perf_counter() - t0, res))
+        simulate(built, args.t_final, dt=dt, log_every=10, **opts)
+        first[name] = time.perf_counter() - t0
+    best = {name: np.inf for name, _ in backends}
+    results = {}
+    for _ in range(max(1, args.repeat)):  # in turns: a drift in the machine's speed hits all
+        for name, opts in backends:
+            t0 = time.perf_counter()
+            results[name] = simulate(built, args.t_final, dt=dt, log_every=10, **opts)
+            best[name] = min(best[name], time.perf_counter() - t0)
+    num, t_num = results["numeric"], best["numeric"]
+    rows = [(name if name not in first else f"{name} (first run {first[name]:.1f} s)",
+             best[name], results[name]) for name, _ in backends]
     print(f"Fig. 2 learning run, {n} joints, Q = {Q:g}, {args.t_final:g} s at RK4 {dt * 1e3:g} ms, "
-          f"{len(num.events.get('learner', []))} learner events")
+          f"{len(num.events.get('learner', []))} learner events; fastest of {max(1, args.repeat)}")
     for name, wall, res in rows:
         diff = max(float(np.max(np.abs(res[k] - num[k]))) for k in num)
         print(f"  {name:32s} {wall:7.2f} s   numeric / this {t_num / wall:5.1f}   "
