@@ -275,6 +275,8 @@ class CompiledDiagram:
         self._output_maps: dict[int, BufferedFunction] = {}
         self._integrator_calls: dict[tuple, BufferedFunction] = {}
         self._batch_calls: dict[tuple[int, int], BufferedFunction] = {}
+        self._quiet_calls: dict[int, BufferedFunction] = {}
+        self._step_call: BufferedFunction | None = None
 
     def bound(self, params: Any = None) -> CompiledDiagram:
         """A copy for one run, with other values of the symbolic parameters
@@ -580,10 +582,9 @@ class CompiledDiagram:
 
     def quiet_segment(self, k: int) -> BufferedFunction:
         """:meth:`_quiet_function` of length ``k`` evaluated on buffers."""
-        key = -k  # the quiet runs share the buffer table with the segments
-        if key not in self._segments:
-            self._segments[key] = BufferedFunction(self._quiet(k))
-        return self._segments[key]
+        if k not in self._quiet_calls:
+            self._quiet_calls[k] = BufferedFunction(self._quiet(k))
+        return self._quiet_calls[k]
 
     def run_logged(self, x0: np.ndarray, times: np.ndarray, h: float, first_step: int,
                    log_every: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
@@ -608,6 +609,9 @@ class CompiledDiagram:
         states, that copying took a fifth of the compiled run).
         """
         n = len(times)
+        if n == 0:
+            return (np.zeros(0, dtype=int), np.zeros((0, self.engine.nx)),
+                    np.zeros((0, self.offsets[-1])), np.array(x0, dtype=float), True)
         if log_every == 1:  # every row is kept: the segments return them all
             _, states, ys, x_end = self.run_segment(x0, float(times[0]), h, n)
             ok = bool(np.isfinite(x_end).all() and np.isfinite(ys).all())
@@ -616,9 +620,9 @@ class CompiledDiagram:
         kept = np.unique(np.concatenate([[0], np.arange(first, n, log_every)]))
         bounds = np.append(kept, n)
         xdu, p = self.discrete_values(), self.p_value
-        if 0 not in self._segments:  # the step itself: no mapaccum around one step
-            self._segments[0] = BufferedFunction(self.step)
-        step = self._segments[0]
+        if self._step_call is None:  # the step itself: no mapaccum around one step
+            self._step_call = BufferedFunction(self.step)
+        step = self._step_call
         states = np.empty((len(kept), self.engine.nx))
         ys = np.empty((len(kept), self.offsets[-1]))
         x, ok = np.asarray(x0, dtype=float), True

@@ -614,15 +614,14 @@ def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: 
         times = ta + h * np.arange(n)
         # only the rows the log keeps come back (the first, every log_every-th step)
         m = n - 1 if shift else n
-        kept, states, ys, x_new, ok = compiled.run_logged(x, times[:m], h, step, log_every) \
-            if m else (np.zeros(0, dtype=int), np.zeros((0, x.size)), None, x, True)
+        kept, states, ys, x_new, ok = compiled.run_logged(x, times[:m], h, step, log_every)
         if shift:  # a source jumps at tb: the last step runs just before it (left limit)
             _, s1, y1, x_new, ok1 = compiled.run_logged(x_new, times[-1:] - shift, h,
                                                         step + n - 1, 1)
             ok = ok and ok1
             if n == 1 or (step + n - 1) % log_every == 0:
-                kept, states = np.append(kept, n - 1), np.vstack([states, s1])
-                ys = y1 if ys is None else np.vstack([ys, y1])
+                kept, states, ys = (np.append(kept, n - 1), np.vstack([states, s1]),
+                                    np.vstack([ys, y1]))
         if not ok:
             # rerun the segment numerically: its checks name the block and port
             run_rk4(engine, log, x, ta, tb, [], dt, log_every)

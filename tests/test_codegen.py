@@ -165,11 +165,9 @@ def test_a_large_source_warns_and_stale_build_folders_are_removed(jit_cache_dir,
     assert not stale.exists() and fresh.exists()
 
 
-@needs_cc
-def test_auto_flags_compile_a_large_source_at_O0_and_cache_it(jit_cache_dir, monkeypatch):
-    """flags='auto': -O1 for an ordinary source, -O0 beyond LARGE_SOURCE (gcc's -O1 takes
-    minutes on the multi-megabyte sources of 7-joint diagrams); the compiled command is
-    what ran, and the same key is a cache hit whatever the size decided."""
+def _spy_on_compiles(monkeypatch, refuse: str | None = None) -> list:
+    """The compiler commands run from here on (a list that fills up); with ``refuse``,
+    a command holding that flag fails as a compiler that does not know it would."""
     import subprocess
 
     import admittance.diagrams.codegen as cg
@@ -179,9 +177,22 @@ def test_auto_flags_compile_a_large_source_at_O0_and_cache_it(jit_cache_dir, mon
 
     def spy(command, *args, **kwargs):
         ran.append(command)
+        if refuse is not None and refuse in command:
+            return subprocess.CompletedProcess(command, 1, "", f"unknown {refuse}")
         return real_run(command, *args, **kwargs)
 
     monkeypatch.setattr(cg.subprocess, "run", spy)
+    return ran
+
+
+@needs_cc
+def test_auto_flags_compile_a_large_source_at_O0_and_cache_it(jit_cache_dir, monkeypatch):
+    """flags='auto': -O1 for an ordinary source, -O0 beyond LARGE_SOURCE (gcc's -O1 takes
+    minutes on the multi-megabyte sources of 7-joint diagrams); the compiled command is
+    what ran, and the same key is a cache hit whatever the size decided."""
+    import admittance.diagrams.codegen as cg
+
+    ran = _spy_on_compiles(monkeypatch)
     f = square_plus(5.0)
     source = lambda: cg.generate_source([f], "auto_small")  # noqa: E731
     info = cg.cached_library("small", source, "auto_small", flags="auto")
@@ -203,18 +214,9 @@ def test_auto_flags_compile_a_large_source_at_O0_and_cache_it(jit_cache_dir, mon
 def test_auto_O3_flags_follow_the_source_size(jit_cache_dir, monkeypatch):
     """flags='auto-O3' (the matrix graph's default): -O3 up to O3_SOURCE, then as 'auto'
     (-O1, and -O0 beyond LARGE_SOURCE); a key of its own, apart from 'auto'."""
-    import subprocess
-
     import admittance.diagrams.codegen as cg
 
-    ran = []
-    real_run = subprocess.run
-
-    def spy(command, *args, **kwargs):
-        ran.append(command)
-        return real_run(command, *args, **kwargs)
-
-    monkeypatch.setattr(cg.subprocess, "run", spy)
+    ran = _spy_on_compiles(monkeypatch)
     f = square_plus(7.0)
     source = lambda: cg.generate_source([f], "auto_o3")  # noqa: E731
     small = cg.cached_library("o3", source, "auto_o3", flags="auto-O3")
@@ -238,8 +240,6 @@ def test_auto_O3_flags_follow_the_source_size(jit_cache_dir, monkeypatch):
 def test_native_libraries_are_keyed_by_the_cpu_and_fall_back(jit_cache_dir, monkeypatch):
     """'auto-O3' with a known CPU: another CPU gets a library of its own (never one built
     for different instructions); a compiler refusing -march=native still compiles."""
-    import subprocess
-
     import admittance.diagrams.codegen as cg
 
     monkeypatch.setattr(cg, "cpu_identity", lambda: "cpu A")
@@ -250,17 +250,8 @@ def test_native_libraries_are_keyed_by_the_cpu_and_fall_back(jit_cache_dir, monk
     monkeypatch.setattr(cg, "cpu_identity", lambda: "cpu B")
     b = cg.cached_library("native", source, "native", flags="auto-O3")
     assert b.library != a.library and not b.cached
-    ran = []
-    real_run = subprocess.run
-
-    def refuses_native(command, *args, **kwargs):
-        ran.append(command)
-        if "-march=native" in command:
-            return subprocess.CompletedProcess(command, 1, "", "unknown -march=native")
-        return real_run(command, *args, **kwargs)
-
     monkeypatch.setattr(cg, "cpu_identity", lambda: "cpu C")
-    monkeypatch.setattr(cg.subprocess, "run", refuses_native)
+    ran = _spy_on_compiles(monkeypatch, refuse="-march=native")
     loaded, _ = cg.load_library("native", source, "native", [f.name()], flags="auto-O3")
     assert "-march=native" in ran[0] and "-march=native" not in ran[-1] and "-O3" in ran[-1]
     assert float(loaded[f.name()](2.0)) == 13.0
