@@ -380,10 +380,11 @@ class RBFController(Continuous):
     def _numeric(self, p: Any) -> tuple[_Packed, _Packed]:
         """Compiled output and derivative for the layers in ``p`` (built once per pair).
 
-        Both take one packed vector ``[x, q, qd, q_r, qd_r, qdd_r, tau_hat, K, Lambda,
-        gamma_M, gamma_C, gamma_G, sigma_M, sigma_C, sigma_G]``; the output
-        function returns ``[tau, vec(M_hat), vec(C_hat), G_hat, s, weight_norms]``
-        (row-major ``vec``).  Packing makes a call two copies instead of sixteen.
+        Both take the weights ``x`` and one packed vector ``[q, qd, q_r, qd_r,
+        qdd_r, tau_hat, K, Lambda, gamma_M, gamma_C, gamma_G, sigma_M, sigma_C,
+        sigma_G]``; the output function returns ``[tau, vec(M_hat), vec(C_hat),
+        G_hat, s, weight_norms]`` (row-major ``vec``).  Packing makes a call
+        three copies instead of sixteen.
         """
         key = (id(p.q_layer), id(p.qd_layer))
         found = self._compiled.get(key)
@@ -403,18 +404,22 @@ class RBFController(Continuous):
         symbols (see :meth:`_numeric` for the packing); without the weight norms at the
         end of the output when ``norms`` is false."""
         n, nx = self._n, sum(self._sizes)
-        sym = kind.sym("z", nx + 8 * n + 6)
-        cuts = np.cumsum([0, nx, *[n] * 8, 6])
-        x, *u, K, lam, gains = (sym[int(a):int(b)] for a, b in itertools.pairwise(cuts))
+        # The weights are an input of their own: in generated C a call then
+        # reads them where they are (a pointer into the diagram's state), where
+        # packing them with the short inputs copied 6,860 numbers twice per RK4
+        # stage on the 7-joint loop.
+        x, sym = kind.sym("x", nx), kind.sym("z", 8 * n + 6)
+        cuts = np.cumsum([0, *[n] * 8, 6])
+        *u, K, lam, gains = (sym[int(a):int(b)] for a, b in itertools.pairwise(cuts))
         par = types.SimpleNamespace(q_layer=p.q_layer, qd_layer=p.qd_layer, K=K, Lambda=lam,
                                     **{g: gains[i] for i, g in enumerate(_GAINS)})
         tau, M, C, G, s, weight_norms = self._symbolic(x, u, par, derivative=False)
         # never_inline: a traced diagram calls them as one node each (see _traced)
         opts = {"never_inline": True}
-        out = ca.Function("rbf_output", [sym], [ca.vertcat(
+        out = ca.Function("rbf_output", [x, sym], [ca.vertcat(
             tau, ca.reshape(M.T, -1, 1), ca.reshape(C.T, -1, 1), G, s,
             *([weight_norms] if norms else []))], opts)
-        der = ca.Function("rbf_derivative", [sym], [self._symbolic(x, u, par, True)], opts)
+        der = ca.Function("rbf_derivative", [x, sym], [self._symbolic(x, u, par, True)], opts)
         return out, der
 
     def _kernels(self, p: Any, kind: Any) -> tuple[ca.Function, ca.Function]:
@@ -443,11 +448,11 @@ class RBFController(Continuous):
         if sum(self._sizes) <= self.INLINE_WEIGHTS:
             return self._symbolic(x, u, p, derivative)
         out, der = self._kernels(p, ca.MX if isinstance(x, ca.MX) else ca.SX)
-        packed = ca.vertcat(x, *u, _column(p.K), _column(p.Lambda),
+        packed = ca.vertcat(*u, _column(p.K), _column(p.Lambda),
                             *(getattr(p, g) for g in _GAINS))
         if derivative:
-            return der(packed)
-        y = out(packed)
+            return der(x, packed)
+        y = out(x, packed)
         n, nn = self._n, self._n * self._n
         # The weight norms outside the call: the graph then drops them where only
         # tau is used (every RK4 stage), where in the call they cost 3 x 6,860
@@ -480,15 +485,17 @@ def _column(value: Any) -> Any:
 
 
 class _Packed:
-    """A one-input, one-output function of the packed vector, on buffers (not re-entrant)."""
+    """A function of the weights and the packed short inputs, on buffers (not re-entrant)."""
 
     def __init__(self, fn: ca.Function):
         self._fn = BufferedFunction(fn)
-        self._in, self._out = self._fn.args[0], self._fn.res[0]
+        self._x, self._in = self._fn.args
+        self._out = self._fn.res[0]
 
     def __call__(self, x: np.ndarray, u: tuple, p: Any) -> np.ndarray:
-        np.concatenate((x, *u, p.K, p.Lambda, (p.gamma_M, p.gamma_C, p.gamma_G, p.sigma_M,
-                                                 p.sigma_C, p.sigma_G)), out=self._in)
+        self._x[:] = x
+        np.concatenate((*u, p.K, p.Lambda, (p.gamma_M, p.gamma_C, p.gamma_G, p.sigma_M,
+                                             p.sigma_C, p.sigma_G)), out=self._in)
         self._fn.evaluate()
         # A copy: the buffer is overwritten by the next call, the engine keeps outputs.
         return self._out.copy()

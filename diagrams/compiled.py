@@ -220,6 +220,7 @@ class CompiledDiagram:
         self.compile_info: CompileInfo | None = None
         self._chunk_functions: dict[int, ca.Function] = {}
         self._quiet_functions: dict[int, ca.Function] = {}
+        self._runs: dict[int, ca.Function] = {}
         self._advance: ca.Function | None = None
         if jit:
             self._load_library(jit_flags)
@@ -320,26 +321,50 @@ class CompiledDiagram:
     def _quiet_function(self, k: int) -> ca.Function:
         """``k`` steps that log nothing: ``(x0, t[1 x k], h, xd, p) -> (x_k, bad)``.
 
-        ``bad`` counts the non-finite entries of ``x_k``.  Each length is
-        built from four of the next shorter one, and the shortest from the
-        step itself, as plain calls: ``mapaccum`` would copy ``xd`` and
-        ``p`` once per step, and return every state, which the run between
-        two logged rows does not need.
+        ``bad`` counts the non-finite entries of ``x_k``; it is computed once,
+        on the last state (the steps themselves are :meth:`_run_function`'s).
+        """
+        x0, times, h = ca.MX.sym("x0", self.engine.nx), ca.MX.sym("t", 1, k), ca.MX.sym("h")
+        xdu, p = ca.MX.sym("xd", self.xdu.numel()), ca.MX.sym("p", self.p.numel())
+        x = self._run(k)(x0, times, h, xdu, p)
+        bad = ca.sum1(ca.logic_not(ca.fabs(x) < ca.inf))
+        return ca.Function(f"rk4_quiet_{k}", [x0, times, h, xdu, p], [x, bad])
+
+    def _run_function(self, k: int) -> ca.Function:
+        """``k`` steps returning the last state: ``(x0, t[1 x k], h, xd, p) -> x_k``.
+
+        Each length is built from four of the next shorter one, and the
+        shortest from the step itself, as plain calls: ``mapaccum`` would copy
+        ``xd`` and ``p`` once per step, and return every state, which the run
+        between two logged rows does not need.  The finiteness check is left
+        to :meth:`_quiet_function`: checked at every level, it cost five passes
+        over the state per step (6,972 numbers on the 7-joint loop).
         """
         x0, times, h = ca.MX.sym("x0", self.engine.nx), ca.MX.sym("t", 1, k), ca.MX.sym("h")
         xdu, p = ca.MX.sym("xd", self.xdu.numel()), ca.MX.sym("p", self.p.numel())
         smaller = [m for m in self.QUIET if m < k]
         x = x0
         if smaller:
-            inner, m = self._quiet(smaller[0]), smaller[0]
+            inner, m = self._run(smaller[0]), smaller[0]
             for j in range(k // m):
-                x = inner(x, times[:, j * m:(j + 1) * m], h, xdu, p)[0]
+                x = inner(x, times[:, j * m:(j + 1) * m], h, xdu, p)
         else:
             advance = self._advance
             for j in range(k):
                 x = advance(x, times[:, j], h, xdu, p)
-        bad = ca.sum1(ca.logic_not(ca.fabs(x) < ca.inf))
-        return ca.Function(f"rk4_quiet_{k}", [x0, times, h, xdu, p], [x, bad])
+        return ca.Function(f"rk4_run_{k}", [x0, times, h, xdu, p], [x])
+
+    def _run(self, k: int) -> ca.Function:
+        """:meth:`_run_function` of ``k`` (built once; called by the quiet functions)."""
+        fn = self._runs.get(k)
+        if fn is None:
+            with self._lock:
+                fn = self._runs.get(k)
+                if fn is None:
+                    if self._advance is None:
+                        self._advance = self._rk4_advance()
+                    fn = self._runs[k] = self._run_function(k)
+        return fn
 
     def _quiet(self, k: int) -> ca.Function:
         """:meth:`_quiet_function` of ``k``, from the C library when there is one."""
@@ -348,8 +373,6 @@ class CompiledDiagram:
             with self._lock:
                 fn = self._quiet_functions.get(k)
                 if fn is None:
-                    if self._advance is None:
-                        self._advance = self._rk4_advance()
                     fn = self._quiet_functions[k] = self._quiet_function(k)
         return fn
 
@@ -360,7 +383,7 @@ class CompiledDiagram:
         which the step and the loops are generated deterministically: a hit
         skips building them, which costs more than the tracing itself.
         """
-        key = "\0".join(["rk4-segments-2", repr(self.CHUNKS), repr(self.QUIET),
+        key = "\0".join(["rk4-segments-3", repr(self.CHUNKS), repr(self.QUIET),
                           self.rhs.serialize(), self.outputs.serialize()])
 
         def source() -> str:
