@@ -220,7 +220,6 @@ class CompiledDiagram:
         self.compile_info: CompileInfo | None = None
         self._chunk_functions: dict[int, ca.Function] = {}
         self._quiet_functions: dict[int, ca.Function] = {}
-        self._runs: dict[int, ca.Function] = {}
         self._advance: ca.Function | None = None
         if jit:
             self._load_library(jit_flags)
@@ -319,52 +318,30 @@ class CompiledDiagram:
         return ca.Function("rk4_advance", [self.x, self.t, h, xdu, pp], [x_next], self._opts)
 
     def _quiet_function(self, k: int) -> ca.Function:
-        """``k`` steps that log nothing: ``(x0, t[1 x k], h, xd, p) -> (x_k, bad)``.
-
-        ``bad`` counts the non-finite entries of ``x_k``; it is computed once,
-        on the last state (the steps themselves are :meth:`_run_function`'s).
-        """
-        x0, times, h = ca.MX.sym("x0", self.engine.nx), ca.MX.sym("t", 1, k), ca.MX.sym("h")
-        xdu, p = ca.MX.sym("xd", self.xdu.numel()), ca.MX.sym("p", self.p.numel())
-        x = self._run(k)(x0, times, h, xdu, p)
-        bad = ca.sum1(ca.logic_not(ca.fabs(x) < ca.inf))
-        return ca.Function(f"rk4_quiet_{k}", [x0, times, h, xdu, p], [x, bad])
-
-    def _run_function(self, k: int) -> ca.Function:
-        """``k`` steps returning the last state: ``(x0, t[1 x k], h, xd, p) -> x_k``.
+        """``k`` steps that log nothing: ``(x0, t[1 x k], h, xd, p) -> x_k``.
 
         Each length is built from four of the next shorter one, and the
         shortest from the step itself, as plain calls: ``mapaccum`` would copy
         ``xd`` and ``p`` once per step, and return every state, which the run
-        between two logged rows does not need.  The finiteness check is left
-        to :meth:`_quiet_function`: checked at every level, it cost five passes
-        over the state per step (6,972 numbers on the 7-joint loop).
+        between two logged rows does not need.  Nothing else is computed: the
+        state they end in is the next kept row's, whose finiteness
+        :meth:`run_logged` checks (a count of non-finite entries returned at
+        every level cost five passes over the state per step, 6,972 numbers
+        on the 7-joint loop).
         """
         x0, times, h = ca.MX.sym("x0", self.engine.nx), ca.MX.sym("t", 1, k), ca.MX.sym("h")
         xdu, p = ca.MX.sym("xd", self.xdu.numel()), ca.MX.sym("p", self.p.numel())
         smaller = [m for m in self.QUIET if m < k]
         x = x0
         if smaller:
-            inner, m = self._run(smaller[0]), smaller[0]
+            inner, m = self._quiet(smaller[0]), smaller[0]
             for j in range(k // m):
                 x = inner(x, times[:, j * m:(j + 1) * m], h, xdu, p)
         else:
             advance = self._advance
             for j in range(k):
                 x = advance(x, times[:, j], h, xdu, p)
-        return ca.Function(f"rk4_run_{k}", [x0, times, h, xdu, p], [x])
-
-    def _run(self, k: int) -> ca.Function:
-        """:meth:`_run_function` of ``k`` (built once; called by the quiet functions)."""
-        fn = self._runs.get(k)
-        if fn is None:
-            with self._lock:
-                fn = self._runs.get(k)
-                if fn is None:
-                    if self._advance is None:
-                        self._advance = self._rk4_advance()
-                    fn = self._runs[k] = self._run_function(k)
-        return fn
+        return ca.Function(f"rk4_quiet_{k}", [x0, times, h, xdu, p], [x])
 
     def _quiet(self, k: int) -> ca.Function:
         """:meth:`_quiet_function` of ``k``, from the C library when there is one."""
@@ -373,6 +350,8 @@ class CompiledDiagram:
             with self._lock:
                 fn = self._quiet_functions.get(k)
                 if fn is None:
+                    if self._advance is None:
+                        self._advance = self._rk4_advance()
                     fn = self._quiet_functions[k] = self._quiet_function(k)
         return fn
 
@@ -383,7 +362,7 @@ class CompiledDiagram:
         which the step and the loops are generated deterministically: a hit
         skips building them, which costs more than the tracing itself.
         """
-        key = "\0".join(["rk4-segments-3", repr(self.CHUNKS), repr(self.QUIET),
+        key = "\0".join(["rk4-segments-4", repr(self.CHUNKS), repr(self.QUIET),
                           self.rhs.serialize(), self.outputs.serialize()])
 
         def source() -> str:
@@ -642,26 +621,40 @@ class CompiledDiagram:
         first = (-first_step) % log_every
         kept = np.unique(np.concatenate([[0], np.arange(first, n, log_every)]))
         bounds = np.append(kept, n)
-        xdu, p = self.discrete_values(), self.p_value
         if self._step_call is None:  # the step itself: no mapaccum around one step
             self._step_call = BufferedFunction(self.step)
-        step = self._step_call
+        # h, xd and p are the same for every call of this run: written into each
+        # function's buffers once, so a call copies only the state and its times
+        # (copying xd too was a tenth of a one-step call on the 7-joint loop)
+        fixed = (np.array([h], dtype=float), self.discrete_values(), self.p_value)
+        prepared: dict[int, BufferedFunction] = {}
+
+        def call(fn: BufferedFunction, x: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
+            if id(fn) not in prepared:
+                for buffer, value in zip(fn.args[2:], fixed, strict=True):
+                    buffer[:] = value
+                prepared[id(fn)] = fn
+            fn.args[0][:] = x
+            fn.args[1][:] = t
+            fn.evaluate()
+            return fn.res
+
         states = np.empty((len(kept), self.engine.nx))
         ys = np.empty((len(kept), self.offsets[-1]))
-        x, ok = np.asarray(x0, dtype=float), True
+        x = np.asarray(x0, dtype=float)
         for r, (a, b) in enumerate(itertools.pairwise(bounds)):
             states[r] = x
-            x_next, y = step(x, times[a:a + 1], h, xdu, p)
+            x, y = call(self._step_call, x, times[a:a + 1])
             ys[r] = y
-            x = x_next
             done = a + 1
             for k in self.QUIET:
                 while b - done >= k:
-                    x, bad = self.quiet_segment(k)(x, times[done:done + k], h, xdu, p)
-                    ok = ok and bad[0] == 0
+                    x = call(self.quiet_segment(k), x, times[done:done + k])[0]
                     done += k
         x = np.array(x, dtype=float)  # a copy: the buffers are overwritten by the next call
-        ok = ok and bool(np.isfinite(x).all() and np.isfinite(ys).all())
+        # every quiet run ends in the next kept row's state (or the final one)
+        ok = bool(np.isfinite(states).all() and np.isfinite(x).all()
+                  and np.isfinite(ys).all())
         return kept, states, ys, x, ok
 
     def output_row(self, t: float, x: np.ndarray, p_value: np.ndarray | None = None
