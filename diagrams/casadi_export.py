@@ -63,7 +63,7 @@ from admittance.blocks.namespaces import casadi_xp
 from .build import BuiltDiagram
 from .compiled import UntraceableBlockError, flat_column, port_view
 from .diagram import Diagram
-from .engine import Engine, Plan
+from .engine import Engine, Plan, TracedDerivative
 
 __all__ = [
     "DiagramTrace",
@@ -338,7 +338,7 @@ class DiagramTrace:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", category=FutureWarning, module="casadi")
             dx = eng.trace(self.t, self.x, xd, leaf_params, casadi_xp, signals,
-                           S.zeros(eng.nx, 1), port_view, perturb)
+                           TracedDerivative(eng.nx), port_view, perturb).column(S)
         self.dx = ca.densify(dx)
         self.signals = [flat_column(signals[j], shapes[j], "output", "<diagram>")
                         for j in range(len(signals))]

@@ -39,7 +39,7 @@ from admittance.blocks.namespaces import BufferedFunction, casadi_xp, to_casadi
 
 from .build import BuiltDiagram
 from .codegen import CompileInfo, generate_source, load_library
-from .engine import Engine
+from .engine import Engine, TracedDerivative
 from .runners import rk4_step
 
 __all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError", "flat_column",
@@ -189,7 +189,7 @@ class CompiledDiagram:
         xd = [port_view(self.xd[k], leaf.block.discrete_shape)
               for k, leaf in enumerate(eng.discrete_leaves)]
         dx = eng.trace(self.t, self.x, xd, leaf_params, casadi_xp, signals,
-                       self.S.zeros(eng.nx, 1), port_view)
+                       TracedDerivative(eng.nx), port_view).column(self.S)
         dx = ca.densify(dx)
         y = ca.densify(ca.vertcat(*[flat_column(signals[j], shapes[j], "output", "<diagram>")
                                     for j in range(built.n_outputs)])) \

@@ -20,6 +20,7 @@ from collections.abc import Mapping
 from operator import itemgetter
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from admittance.blocks.block import Block
@@ -615,6 +616,50 @@ def _traced_output(leaf: Leaf, ports: tuple[int, ...], partial: bool, raw: Any,
             column = column + perturb[leaf.output_slots[k]]
         values[k] = port_view(column, shape)
     return _for_store(b, ports, partial, values)
+
+
+class TracedDerivative:
+    """The derivative column of a trace, collected block by block (pass as ``dx``).
+
+    :meth:`Engine.trace` assigns each block's derivative to its state slice;
+    :meth:`column` stacks them.  A stack, not a column of zeros assigned
+    slice by slice: CasADi's generated C then writes each piece straight into
+    the function's output, where the assignments cleared the column, copied
+    each piece into it and copied the column out (three passes over the
+    state per evaluation, on the 7-joint Fig. 2 loop 6,972 numbers each).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> dx = TracedDerivative(3)
+    >>> dx[slice(1, 3)] = ca.SX([2.0, 3.0])
+    >>> dx.column(ca.SX).T
+    SX([[0, 2, 3]])
+    """
+
+    def __init__(self, n: int):
+        self.n = n
+        self._pieces: dict[int, tuple[int, Any]] = {}
+
+    def __setitem__(self, where: slice, value: Any) -> None:
+        start, stop, step = where.indices(self.n)
+        if step != 1:
+            raise ValueError(f"a state slice has step 1, got {where}")
+        self._pieces[start] = (stop, value)
+
+    def column(self, S: Any) -> Any:
+        """The ``n x 1`` column (``S`` is ``casadi.SX`` or ``casadi.MX``): the pieces in
+        order, zeros where no block assigned one."""
+        parts, at = [], 0
+        for start in sorted(self._pieces):
+            stop, value = self._pieces[start]
+            if start > at:
+                parts.append(S.zeros(start - at, 1))
+            parts.append(value)
+            at = stop
+        if at < self.n:
+            parts.append(S.zeros(self.n - at, 1))
+        return ca.vertcat(*parts) if parts else S.zeros(0, 1)
 
 
 def _traced_derivative(leaf: Leaf, d: Any) -> Any:
