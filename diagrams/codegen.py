@@ -91,6 +91,7 @@ __all__ = [
     "LARGE_SOURCE",
     "NATIVE_FLAGS",
     "O3_SOURCE",
+    "RUNTIME_OVERRIDES",
     "CacheSecurityError",
     "CacheWarning",
     "CompileInfo",
@@ -389,12 +390,54 @@ def _discard(library: Path) -> None:
         path.unlink(missing_ok=True)
 
 
+# CasADi's dense matrix product, as its code generator writes it (CasADi 3.6-3.7):
+# every output entry is one chain of multiply-adds, each waiting on the last.
+_MTIMES_HEAD = (
+    "void casadi_mtimes_dense(const casadi_real* x, casadi_int nrow_x, casadi_int ncol_x,\n"
+    "    const casadi_real* y, casadi_int ncol_y, casadi_real* z, casadi_int tr) {\n"
+    "  casadi_int i, j, k;\n")
+_MTIMES_DENSE = _MTIMES_HEAD + "  if (tr) {"
+
+# The same function, but a row times a matrix (the RBF networks' outputs, z^T W) runs
+# four of its dot products side by side.  Each is still summed from its own start
+# value in the order k = 0, 1, ..., so every number is the same as CasADi's; only
+# the CPU no longer waits on one addition before starting the next (on the 7-joint
+# Fig. 2 loop these products were a sixth of the step).
+_MTIMES_DENSE_ROWS = _MTIMES_HEAD + """  if (!tr && nrow_x == 1) {  /* admittance */
+    const casadi_real *y0, *y1, *y2, *y3;
+    casadi_real s0, s1, s2, s3, xk;
+    for (i=0; i+4<=ncol_y; i+=4) {
+      y0 = y + i*ncol_x; y1 = y0 + ncol_x; y2 = y1 + ncol_x; y3 = y2 + ncol_x;
+      s0 = z[i]; s1 = z[i+1]; s2 = z[i+2]; s3 = z[i+3];
+      for (k=0; k<ncol_x; ++k) {
+        xk = x[k];
+        s0 += xk * y0[k]; s1 += xk * y1[k]; s2 += xk * y2[k]; s3 += xk * y3[k];
+      }
+      z[i] = s0; z[i+1] = s1; z[i+2] = s2; z[i+3] = s3;
+    }
+    for (; i<ncol_y; ++i) {
+      for (k=0; k<ncol_x; ++k) z[i] += x[k] * y[k + i*ncol_x];
+    }
+    return;
+  }
+  if (tr) {"""
+
+#: Changes :func:`generate_source` makes to CasADi's output (part of every cache key).
+RUNTIME_OVERRIDES = "mtimes-rows-4"
+
+
 def generate_source(functions: Sequence[ca.Function], name: str) -> str:
-    """One C file defining ``functions`` (and, once, every function they call)."""
+    """One C file defining ``functions`` (and, once, every function they call).
+
+    CasADi's dense matrix product is replaced by one that computes a row times
+    a matrix four dot products at a time (see ``_MTIMES_DENSE_ROWS``: the same
+    operations in the same order, so the same numbers; a test compares them
+    bit for bit).  A CasADi whose product reads differently is left as it is.
+    """
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     for fn in functions:
         gen.add(fn)
-    return gen.dump()
+    return gen.dump().replace(_MTIMES_DENSE, _MTIMES_DENSE_ROWS, 1)
 
 
 def cached_library(key: str, source: Callable[[], str], name: str, *,
@@ -446,7 +489,7 @@ def cached_library(key: str, source: Callable[[], str], name: str, *,
     cpu = cpu_identity() if flags == "auto-O3" or any(
         "native" in f for f in ([] if auto else flags)) else None
     native = flags == "auto-O3" and cpu is not None
-    digest = hashlib.sha256("\0".join([ca.__version__, *command, key,
+    digest = hashlib.sha256("\0".join([ca.__version__, RUNTIME_OVERRIDES, *command, key,
                                         *([cpu] if cpu else [])]).encode()).hexdigest()
     requested = Path(directory) if directory is not None else cache_dir()
     try:

@@ -19,6 +19,8 @@ import warnings
 import numpy as np
 import pytest
 from conftest import square_plus
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from admittance.blocks import Constant, Gain, Integrator, SampledFunction, Sum
 from admittance.diagrams import Diagram, simulate
@@ -317,3 +319,58 @@ def test_other_parameter_values_reuse_the_library(jit_cache_dir):
         num = simulate(_sampled_loop(), 1.0, dt=1e-3, params={"k.k": k})
         np.testing.assert_allclose(res["plant.y"], num["plant.y"], rtol=1e-12, atol=1e-13)
     assert not np.allclose(runs[0]["plant.y"], runs[1]["plant.y"])
+
+
+# -- the generated source's faster row-times-matrix product --------------------------
+# (ncol_x, ncol_y): one row of ncol_x numbers times an ncol_x x ncol_y matrix, with
+# widths that are and are not multiples of the four dot products done at once
+_PRODUCT_SHAPES = [(1, 1), (1, 5), (2, 3), (7, 4), (7, 9), (49, 49), (84, 13), (3, 0)]
+
+
+@pytest.fixture(scope="module")
+def product_functions(tmp_path_factory):
+    """Row-times-matrix products, plain and accumulated (z0 + x y), compiled with the
+    flags the matrix graphs get (-O3 and the native flags), and CasADi's own."""
+    if not HAVE_CC:
+        pytest.skip("no C compiler on this machine")
+    import casadi as ca
+
+    from admittance.diagrams.codegen import NATIVE_FLAGS
+
+    fns = []
+    for m, n in _PRODUCT_SHAPES:
+        x, y, z = ca.MX.sym("x", 1, m), ca.MX.sym("y", m, n), ca.MX.sym("z", 1, n)
+        fns.append(ca.Function(f"row_{m}_{n}", [x, y, z], [ca.mtimes(x, y), z + ca.mtimes(x, y)]))
+    x, y = ca.MX.sym("x", 3, 4), ca.MX.sym("y", 4, 2)  # not a row: CasADi's loops
+    fns.append(ca.Function("block_3_4_2", [x, y], [ca.mtimes(x, y), ca.mtimes(x.T, x)]))
+    compiled, _ = compile_functions(fns, "products", flags=("-O3", *NATIVE_FLAGS),
+                                    directory=tmp_path_factory.mktemp("jit"))
+    return {f.name(): (f, compiled[f.name()]) for f in fns}
+
+
+def test_the_generated_product_is_the_faster_one():
+    import casadi as ca
+
+    from admittance.diagrams.codegen import generate_source
+
+    x, y = ca.MX.sym("x", 1, 5), ca.MX.sym("y", 5, 6)
+    text = generate_source([ca.Function("f", [x, y], [ca.mtimes(x, y)])], "f")
+    assert "if (!tr && nrow_x == 1) {  /* admittance */" in text  # this CasADi's text matched
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from([1e-3, 1.0, 1e8]),
+       special=st.sampled_from([None, np.nan, np.inf, -np.inf]))
+def test_the_faster_product_gives_casadis_numbers_bit_for_bit(product_functions, seed, scale,
+                                                             special):
+    rng = np.random.default_rng(seed)
+    for name, (vm, c) in product_functions.items():
+        args = [rng.normal(0.0, scale, vm.size_in(i)) for i in range(vm.n_in())]
+        if special is not None and args[0].size:
+            args[0].flat[rng.integers(args[0].size)] = special
+        want = [np.array(v, dtype=float) for v in vm(*args)] if vm.n_out() > 1 else \
+            [np.array(vm(*args), dtype=float)]
+        got = [np.array(v, dtype=float) for v in c(*args)] if c.n_out() > 1 else \
+            [np.array(c(*args), dtype=float)]
+        for w, g in zip(want, got, strict=True):
+            np.testing.assert_array_equal(g, w, err_msg=name)  # NaN where CasADi has NaN
