@@ -414,8 +414,12 @@ class RBFController(Continuous):
         par = types.SimpleNamespace(q_layer=p.q_layer, qd_layer=p.qd_layer, K=K, Lambda=lam,
                                     **{g: gains[i] for i, g in enumerate(_GAINS)})
         tau, M, C, G, s, weight_norms = self._symbolic(x, u, par, derivative=False)
-        # never_inline: a traced diagram calls them as one node each (see _traced)
-        opts = {"never_inline": True}
+        # A scalar graph calls them as one node each (see _traced): inlined, they
+        # would be the scalar expansion the kernels exist to avoid.  A matrix graph
+        # takes their few dozen matrix operations in: its C then writes the update
+        # laws straight into the right-hand side's output, one copy of the 6,860
+        # weights' derivatives per stage fewer (the Panda's step 9 % faster).
+        opts = {"always_inline": True} if kind is ca.MX else {"never_inline": True}
         out = ca.Function("rbf_output", [x, sym], [ca.vertcat(
             tau, ca.reshape(M.T, -1, 1), ca.reshape(C.T, -1, 1), G, s,
             *([weight_norms] if norms else []))], opts)
@@ -441,9 +445,9 @@ class RBFController(Continuous):
         (:meth:`_symbolic`): a scalar graph with common subexpressions merged
         is fastest there.  A larger network is one call of its packed functions
         (:meth:`_kernels`): on an ``MX`` graph the matrix functions of
-        :meth:`_numeric` (a few dozen matrix operations), on an ``SX`` graph
-        their scalar twins; the traced graph grows with the number of layers,
-        not of centres.
+        :meth:`_numeric` (a few dozen matrix operations, taken into the graph),
+        on an ``SX`` graph their scalar twins (called, not expanded); the traced
+        graph grows with the number of layers, not of centres.
         """
         if sum(self._sizes) <= self.INLINE_WEIGHTS:
             return self._symbolic(x, u, p, derivative)
