@@ -422,8 +422,9 @@ _MTIMES_DENSE_ROWS = _MTIMES_HEAD + """  if (!tr && nrow_x == 1) {  /* admittanc
   }
   if (tr) {"""
 
-#: Changes :func:`generate_source` makes to CasADi's output (part of every cache key).
-RUNTIME_OVERRIDES = "mtimes-rows-4"
+#: A digest of the changes :func:`generate_source` makes to CasADi's output (part of
+#: every cache key, so an edited override never loads a library built with the old one).
+RUNTIME_OVERRIDES = hashlib.sha256(_MTIMES_DENSE_ROWS.encode()).hexdigest()[:16]
 
 
 def generate_source(functions: Sequence[ca.Function], name: str) -> str:

@@ -40,6 +40,7 @@ from admittance.blocks.namespaces import BufferedFunction, casadi_xp, to_casadi
 from .build import BuiltDiagram
 from .codegen import CompileInfo, generate_source, load_library
 from .engine import Engine, TracedDerivative
+from .native_rk4 import SOURCE_KEY, quiet_run_source, static_name
 from .runners import rk4_step
 
 __all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError", "flat_column",
@@ -362,13 +363,30 @@ class CompiledDiagram:
         which the step and the loops are generated deterministically: a hit
         skips building them, which costs more than the tracing itself.
         """
-        key = "\0".join(["rk4-segments-4", repr(self.CHUNKS), repr(self.QUIET),
+        # On a matrix graph the quiet runs are plain C loops around the generated
+        # rhs (native_rk4: one pass over the state per stage instead of CasADi's
+        # thirteen per step); a scalar graph's RK4 step is straight-line code
+        # with common subexpressions merged across the stages.
+        native = self.S is ca.MX
+        key = "\0".join(["rk4-segments-4", f"native-quiet-{SOURCE_KEY}" if native else "",
+                          repr(self.CHUNKS), repr(self.QUIET),
                           self.rhs.serialize(), self.outputs.serialize()])
 
         def source() -> str:
             self.step = self._rk4_step()
-            return generate_source([self.step, *(self._loop(n) for n in self.CHUNKS if n > 1),
-                                    *(self._quiet(k) for k in self.QUIET)], "admittance_rk4")
+            loops = [self.step, *(self._loop(n) for n in self.CHUNKS if n > 1)]
+            if not native:
+                return generate_source([*loops, *(self._quiet(k) for k in self.QUIET)],
+                                       "admittance_rk4")
+            rhs = self.rhs
+            text = generate_source([*loops, rhs], "admittance_rk4")
+            inner = static_name(text, rhs.name())
+            if inner is None:  # a CasADi that writes its wrappers otherwise
+                return generate_source([*loops, *(self._quiet(k) for k in self.QUIET)],
+                                       "admittance_rk4")
+            work = (rhs.sz_arg(), rhs.sz_res(), rhs.sz_iw(), rhs.sz_w())
+            return text + quiet_run_source(inner, self.engine.nx, self.xdu.numel(),
+                                           self.p.numel(), work, self.QUIET)
 
         if flags == "auto" and self.S is ca.MX:  # loops over vectors: see jit_flags
             flags = "auto-O3"

@@ -432,3 +432,57 @@ def test_a_nan_between_logged_rows_is_caught_and_located():
             pytest.raises(SimulationError) as info:
         simulate(d, 1.0, backend="compiled", log_every=25)
     assert info.value.block == "f" and 0.499 <= info.value.time <= 0.501
+
+
+# -- the matrix graph's quiet runs in plain C (diagrams/native_rk4.py) -------------------
+_HAVE_CC = any(__import__("shutil").which(c) for c in ("cc", "gcc", "clang"))
+
+
+def _quiet_pair(built, symbolic=()):
+    """The JIT library's quiet runs (plain C) and the same runs as CasADi graphs (VM)."""
+    jit = CompiledDiagram(built, jit=True, graph="MX", symbolic=symbolic)
+    vm = CompiledDiagram(built, jit=False, graph="MX", symbolic=symbolic)
+    return jit, vm
+
+
+@pytest.mark.skipif(not _HAVE_CC, reason="no C compiler on this machine")
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), h=st.sampled_from([1e-3, 3.7e-4, 2.5e-2]),
+       k=st.sampled_from([1, 4, 16, 64]))
+def test_native_quiet_runs_equal_the_matrix_graphs_bit_for_bit(seed, h, k):
+    """Every library block, discrete states and a symbolic parameter: the C loops give
+    the CasADi graph's states exactly (the same operations in the same order)."""
+    global _NATIVE_PAIR
+    if "_NATIVE_PAIR" not in globals():
+        _NATIVE_PAIR = _quiet_pair(_library_built(), symbolic=("k.k",))
+    jit, vm = _NATIVE_PAIR
+    rng = np.random.default_rng(seed)
+    x0 = jit.engine.initial_state() + rng.normal(0.0, 0.3, jit.engine.nx)
+    times = 0.01 + h * np.arange(k)
+    xd = vm.discrete_values() + rng.normal(0.0, 0.1, vm.discrete_values().shape)
+    p = vm.p_value + rng.normal(0.0, 0.1, vm.p_value.shape)
+    a = np.array(jit.quiet_segment(k)(x0, times, h, xd, p)[0])
+    b = np.array(vm.quiet_segment(k)(x0, times, h, xd, p)[0])
+    assert np.isfinite(b).all()
+    np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.skipif(not _HAVE_CC, reason="no C compiler on this machine")
+def test_native_quiet_runs_with_network_kernels(monkeypatch):
+    """The RBF networks called as matrix kernels (taken into the graph): JIT runs and the
+    logged simulation equal the virtual machine's and the numeric backend's."""
+    from admittance.analysis.tracking import tracking_diagram
+    from admittance.blocks.rbf_controller import RBFController
+
+    monkeypatch.setattr(RBFController, "INLINE_WEIGHTS", 0)
+    built = tracking_diagram().build()
+    jit, vm = _quiet_pair(built)
+    x0 = jit.engine.initial_state()
+    times = 1e-3 * np.arange(16)
+    args = (x0, times, 1e-3, vm.discrete_values(), vm.p_value)
+    np.testing.assert_array_equal(np.array(jit.quiet_segment(16)(*args)[0]),
+                                  np.array(vm.quiet_segment(16)(*args)[0]))
+    a = simulate(built, 0.2, dt=1e-3, log_every=7)
+    b = simulate(built, 0.2, dt=1e-3, log_every=7, backend="compiled", graph="MX", jit=True)
+    for name in a.states:
+        np.testing.assert_allclose(b.states[name], a.states[name], rtol=0, atol=1e-12)

@@ -1,0 +1,174 @@
+"""RK4 runs in plain C around a diagram's generated right-hand side.
+
+The compiled backend's quiet runs (:meth:`CompiledDiagram.run_logged`: the
+steps between two logged rows, which return only their last state) are, on
+a matrix (``MX``) graph, CasADi functions whose every vector operation is a
+loop of its own: one RK4 step makes 13 passes over the state to form the
+stage points and the weighted sum of the slopes.  :func:`quiet_run_source`
+writes the same runs as C loops that make one pass per stage (stage point
+and running sum together) and call the generated ``rhs`` four times per
+step, straight into the slope buffer.  The arithmetic is
+:func:`~admittance.diagrams.runners.rk4_step`'s, operation for operation and
+in the same order (``x + (h/2) k1``, ..., ``x + (h/6) (((k1 + 2 k2) + 2 k3)
++ k4)``), so the states are the ones the CasADi graph gives, bit for bit (a
+test checks it).
+
+The functions follow CasADi's C API for external functions (``name``,
+``name_n_in``, ``name_sparsity_in``, ``name_work``, ...), so
+:func:`casadi.external` loads them like the generated ones; they take their
+work memory from the caller (thread-safe like the rest of the library).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from collections.abc import Sequence
+
+__all__ = ["SOURCE_KEY", "quiet_run_source", "static_name"]
+
+
+def static_name(source: str, name: str) -> str | None:
+    """The generated file's internal (``static``) C function behind the exported ``name``.
+
+    The runs call it directly rather than through the exported symbol, which
+    another library loaded with global symbols could stand in for.  ``None``
+    when the wrapper is not written the way CasADi 3.6-3.7 writes it.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from admittance.diagrams.codegen import generate_source
+    >>> x = ca.SX.sym("x")
+    >>> static_name(generate_source([ca.Function("rhs", [x], [2 * x])], "f"), "rhs")
+    'casadi_f0'
+    """
+    found = re.search(rf"CASADI_SYMBOL_EXPORT int {re.escape(name)}\(const casadi_real\*\* arg, "
+                      r"casadi_real\*\* res, casadi_int\* iw, casadi_real\* w, int mem\)\s*\{\s*"
+                      r"return (casadi_f\d+)\(arg, res, iw, w, mem\);", source)
+    return found.group(1) if found else None
+
+
+_RUN = """
+/* RK4 runs that return the last state only (admittance.diagrams.native_rk4). */
+static int admittance_rk4_run(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+                              casadi_real* w, casadi_int steps) {{
+  const casadi_int nx = {nx};
+  const casadi_real *times = arg[1];
+  const casadi_real h = arg[2] ? arg[2][0] : 0;
+  const casadi_real c = 0.5 * h, c6 = h / 6.0;
+  casadi_real *restrict x = w, *restrict xs = w + nx, *restrict k = w + 2 * nx;
+  casadi_real *restrict acc = w + 3 * nx, *wf = w + 4 * nx, t, ts;
+  const casadi_real **fa = arg + 5;
+  casadi_real **fr = res + 1;
+  casadi_int i, j;
+  for (i = 0; i < nx; ++i) x[i] = arg[0] ? arg[0][i] : 0;
+  fa[2] = arg[3];
+  fa[3] = arg[4];
+  for (j = 0; j < steps; ++j) {{
+    t = times ? times[j] : 0;
+    ts = t;  /* k1 = f(t, x) */
+    fa[0] = &ts; fa[1] = x; fr[0] = k;
+    if ({rhs}(fa, fr, iw, wf, 0)) return 1;
+    for (i = 0; i < nx; ++i) {{ acc[i] = k[i]; xs[i] = x[i] + c * k[i]; }}
+    ts = t + 0.5 * h;  /* k2 = f(t + h/2, x + (h/2) k1) */
+    fa[0] = &ts; fa[1] = xs; fr[0] = k;
+    if ({rhs}(fa, fr, iw, wf, 0)) return 1;
+    for (i = 0; i < nx; ++i) {{ acc[i] = acc[i] + 2.0 * k[i]; xs[i] = x[i] + c * k[i]; }}
+    fa[0] = &ts; fa[1] = xs; fr[0] = k;  /* k3 = f(t + h/2, x + (h/2) k2) */
+    if ({rhs}(fa, fr, iw, wf, 0)) return 1;
+    for (i = 0; i < nx; ++i) {{ acc[i] = acc[i] + 2.0 * k[i]; xs[i] = x[i] + h * k[i]; }}
+    ts = t + h;  /* k4 = f(t + h, x + h k3) */
+    fa[0] = &ts; fa[1] = xs; fr[0] = k;
+    if ({rhs}(fa, fr, iw, wf, 0)) return 1;
+    for (i = 0; i < nx; ++i) x[i] = x[i] + c6 * (acc[i] + k[i]);
+  }}
+  if (res[0]) for (i = 0; i < nx; ++i) res[0][i] = x[i];
+  return 0;
+}}
+
+static const casadi_int admittance_rk4_s_x[3] = {{{nx}, 1, 1}};
+static const casadi_int admittance_rk4_s_h[3] = {{1, 1, 1}};
+static const casadi_int admittance_rk4_s_xd[3] = {{{nxd}, 1, 1}};
+static const casadi_int admittance_rk4_s_p[3] = {{{np}, 1, 1}};
+"""
+
+_API = """
+static const casadi_int admittance_rk4_s_t{k}[3] = {{1, {k}, 1}};
+
+CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+                                casadi_real* w, int mem) {{
+  return admittance_rk4_run(arg, res, iw, w, {k});
+}}
+CASADI_SYMBOL_EXPORT int {name}_checkout(void) {{ return 0; }}
+CASADI_SYMBOL_EXPORT void {name}_release(int mem) {{ }}
+CASADI_SYMBOL_EXPORT void {name}_incref(void) {{ }}
+CASADI_SYMBOL_EXPORT void {name}_decref(void) {{ }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return 5; }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return 1; }}
+CASADI_SYMBOL_EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
+CASADI_SYMBOL_EXPORT const char* {name}_name_in(casadi_int i) {{
+  static const char* names[5] = {{"x0", "t", "h", "xd", "p"}};
+  return i >= 0 && i < 5 ? names[i] : 0;
+}}
+CASADI_SYMBOL_EXPORT const char* {name}_name_out(casadi_int i) {{ return i == 0 ? "x" : 0; }}
+CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{
+  switch (i) {{
+    case 0: return admittance_rk4_s_x;
+    case 1: return admittance_rk4_s_t{k};
+    case 2: return admittance_rk4_s_h;
+    case 3: return admittance_rk4_s_xd;
+    case 4: return admittance_rk4_s_p;
+    default: return 0;
+  }}
+}}
+CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{
+  return i == 0 ? admittance_rk4_s_x : 0;
+}}
+CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
+                                     casadi_int *sz_w) {{
+  if (sz_arg) *sz_arg = {sz_arg};
+  if (sz_res) *sz_res = {sz_res};
+  if (sz_iw) *sz_iw = {sz_iw};
+  if (sz_w) *sz_w = {sz_w};
+  return 0;
+}}
+CASADI_SYMBOL_EXPORT int {name}_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
+                                           casadi_int *sz_iw, casadi_int *sz_w) {{
+  if (sz_arg) *sz_arg = {sz_arg}*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = {sz_res}*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = {sz_iw}*sizeof(casadi_int);
+  if (sz_w) *sz_w = {sz_w}*sizeof(casadi_real);
+  return 0;
+}}
+"""
+
+
+#: A digest of the C templates above, part of the library's cache key: an edited
+#: template never loads a library built from the old one.
+SOURCE_KEY = hashlib.sha256((_RUN + _API).encode()).hexdigest()[:16]
+
+
+def quiet_run_source(rhs: str, nx: int, nxd: int, np_: int, rhs_work: Sequence[int],
+                     lengths: Sequence[int], prefix: str = "rk4_quiet_") -> str:
+    """C for the quiet runs ``prefix + str(k)`` of each length ``k`` in ``lengths``.
+
+    Each is ``(x0[nx], t[1 x k], h, xd[nxd], p[np_]) -> x_k``, like
+    :meth:`CompiledDiagram._quiet_function`.  ``rhs`` is the C name of the
+    generated right-hand side ``(t, x, xd, p) -> dx`` (defined earlier in the
+    same file; :func:`static_name`) and ``rhs_work`` its ``(sz_arg, sz_res,
+    sz_iw, sz_w)``.  Append the text to the generated source.
+
+    Examples
+    --------
+    >>> text = quiet_run_source("rhs", 3, 0, 0, (4, 1, 0, 10), (1, 4))
+    >>> "rk4_quiet_4_work" in text and "admittance_rk4_run(arg, res, iw, w, 4)" in text
+    True
+    """
+    sz_arg, sz_res, sz_iw, sz_w = (int(v) for v in rhs_work)
+    sizes = {"sz_arg": 5 + sz_arg, "sz_res": 1 + sz_res, "sz_iw": sz_iw,
+             "sz_w": 4 * int(nx) + sz_w}
+    text = _RUN.format(nx=int(nx), nxd=int(nxd), np=int(np_), rhs=rhs)
+    for k in lengths:
+        text += _API.format(name=f"{prefix}{int(k)}", k=int(k), **sizes)
+    return text
