@@ -29,6 +29,7 @@ from __future__ import annotations
 import itertools
 import threading
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -607,8 +608,8 @@ class CompiledDiagram:
         return self._quiet_calls[k]
 
     def run_logged(self, x0: np.ndarray, times: np.ndarray, h: float, first_step: int,
-                   log_every: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                            bool]:
+                   log_every: int, rows: Callable[[int], np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
         """Integrate ``len(times)`` steps from ``x0`` and keep only the rows a log
         keeps: the first, and those whose global step number (``first_step`` +
         row) is a multiple of ``log_every``.
@@ -626,7 +627,10 @@ class CompiledDiagram:
         and the steps up to the next kept row run in the :attr:`QUIET`
         lengths, which return the final state only, so nothing is copied
         for the rows the log drops (on the 7-joint Fig. 2 loop, 6,972
-        states, that copying took a fifth of the compiled run).
+        states, that copying took a fifth of the compiled run).  ``rows(k)``,
+        when given, is where the ``k`` kept states are written (the run log's
+        reserved rows, :meth:`~admittance.diagrams.runners.RunLog.state_rows`);
+        with ``log_every == 1`` the segment's own array is returned.
         """
         n = len(times)
         if n == 0:
@@ -657,7 +661,7 @@ class CompiledDiagram:
             fn.evaluate()
             return fn.res
 
-        states = np.empty((len(kept), self.engine.nx))
+        states = rows(len(kept)) if rows is not None else np.empty((len(kept), self.engine.nx))
         ys = np.empty((len(kept), self.offsets[-1]))
         x = np.asarray(x0, dtype=float)
         for r, (a, b) in enumerate(itertools.pairwise(bounds)):

@@ -101,6 +101,11 @@ class RunLog:
         self.events: dict[str, list[float]] = {}
         # compiled backend: blocks of rows (times, states, flat outputs, discrete states)
         self.chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray, list]] = []
+        # compiled backend: one array for the whole run's logged states (reserve), of
+        # which the chunks' states are consecutive rows, so the result is a view of it
+        self._arena: np.ndarray | None = None
+        self._arena_used = 0
+        self._arena_pending: np.ndarray | None = None
         # called with the time reached as the run goes on (diagrams.progress.Reporter)
         self.progress: Callable[[float], None] | None = None
 
@@ -132,12 +137,47 @@ class RunLog:
             return
         ys = np.array([np.concatenate([np.ravel(v) for v in row]) for row in self.rows])
         xs = np.array(self.x).reshape(n, self.engine.nx)
+        self._arena = None  # these rows are not in it: the chunks are stacked at the end
         for i in range(n):  # each row with its own discrete state
             self.chunks.append((np.array(self.t[i:i + 1]), xs[i:i + 1], ys[i:i + 1],
                                 [np.array(v, copy=True) for v in self.xd[i]]))
         self.t, self.rows, self.x, self.xd = [], [], [], []
 
+    def reserve(self, rows: int) -> None:
+        """Room for ``rows`` logged states (an upper bound) in one array.
+
+        The compiled runner writes each chunk's states straight into it
+        (:meth:`state_rows`), and :meth:`result` takes the rows used as they
+        are: otherwise the chunks' states are written once by the run and
+        once more when they are stacked, 22 MB per simulated second twice on
+        the 7-joint Fig. 2 loop (6,972 states, 400 rows), where touching the
+        fresh memory is most of the cost.  Unused rows are never touched.
+        """
+        self._arena = np.empty((max(0, int(rows)), self.engine.nx))
+        self._arena_used = 0
+
+    def state_rows(self, k: int) -> np.ndarray:
+        """Where to write the next chunk's ``k`` states: the reserved rows, or a new array
+        when none were reserved or they ran out."""
+        a, u = self._arena, self._arena_used
+        if a is None or u + k > len(a):
+            self._arena_pending = None
+            return np.empty((k, self.engine.nx))
+        self._arena_pending = view = a[u:u + k]
+        return view
+
     def add_chunk(self, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+        a, u, k = self._arena, self._arena_used, len(x)
+        if a is not None:
+            if x is self._arena_pending:  # written in place by the run
+                self._arena_used = u + k
+            elif u + k <= len(a):  # a chunk made elsewhere (the last row): copied in
+                a[u:u + k] = x
+                x = a[u:u + k]
+                self._arena_used = u + k
+            else:  # out of room: the chunks are stacked at the end instead
+                self._arena = None
+        self._arena_pending = None
         self.chunks.append((t, x, y, [v.copy() for v in self.engine.xd]))
 
     def _columns(self) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], list[list]]:
@@ -164,7 +204,10 @@ class RunLog:
         offsets = np.cumsum([0] + [int(np.prod(sh)) for sh in shapes])
         cols = [Y[:, offsets[j]:offsets[j + 1]].reshape(len(Y), *shapes[j])
                 for j in range(eng.n_out)]
-        return np.concatenate(ts), np.concatenate(xs), cols, xds
+        # every chunk's states are consecutive rows of the reserved array: no stacking
+        X = self._arena[: self._arena_used] if self._arena is not None and not n else \
+            np.concatenate(xs)
+        return np.concatenate(ts), X, cols, xds
 
     def result(self, meta: dict) -> SimulationResult:
         eng = self.engine
@@ -607,6 +650,10 @@ def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: 
     sched = _Schedule(engine, events, t0, t1)
     step = 0
     nfev = 0
+    # the logged rows, at most: per interval every log_every-th step, its first, the
+    # step before a jump; and the last row
+    log.reserve(1 + sum(sched.steps(ta, tb, dt)[0] // log_every + 2
+                        for ta, tb in sched.intervals))
     for ta, tb in sched.intervals:
         x = sched.update(engine, log, ta, x)
         n, h, t_end = sched.steps(ta, tb, dt)
@@ -614,7 +661,8 @@ def run_rk4_compiled(engine: Engine, log: RunLog, x: np.ndarray, t0: float, t1: 
         times = ta + h * np.arange(n)
         # only the rows the log keeps come back (the first, every log_every-th step)
         m = n - 1 if shift else n
-        kept, states, ys, x_new, ok = compiled.run_logged(x, times[:m], h, step, log_every)
+        kept, states, ys, x_new, ok = compiled.run_logged(x, times[:m], h, step, log_every,
+                                                          rows=log.state_rows)
         if shift:  # a source jumps at tb: the last step runs just before it (left limit)
             _, s1, y1, x_new, ok1 = compiled.run_logged(x_new, times[-1:] - shift, h,
                                                         step + n - 1, 1)

@@ -486,3 +486,34 @@ def test_native_quiet_runs_with_network_kernels(monkeypatch):
     b = simulate(built, 0.2, dt=1e-3, log_every=7, backend="compiled", graph="MX", jit=True)
     for name in a.states:
         np.testing.assert_allclose(b.states[name], a.states[name], rtol=0, atol=1e-12)
+
+
+def test_the_run_log_keeps_compiled_states_in_one_reserved_array():
+    """Chunks written into the reserved rows, a chunk made elsewhere (copied in), then one
+    that does not fit: the stacked states are the rows in order either way, and a view
+    of the reserved array while everything fits."""
+    from admittance.diagrams.engine import Engine
+    from admittance.diagrams.runners import RunLog
+
+    built = _library_built()
+    eng = Engine(built)
+    ny = int(sum(np.prod(s) for s in built.slot_shapes[: eng.n_out]))
+    log = RunLog(eng)
+    log.reserve(5)
+    a = log.state_rows(2)
+    a[:] = 1.0
+    log.add_chunk(np.array([0.0, 0.1]), a, np.zeros((2, ny)))
+    log.add_chunk(np.array([0.2]), np.full((1, eng.nx), 2.0), np.zeros((1, ny)))
+    c = log.state_rows(2)
+    c[:] = 3.0
+    log.add_chunk(np.array([0.3, 0.4]), c, np.zeros((2, ny)))
+    t, X, _, _ = log._columns()
+    assert np.shares_memory(X, a) and X.shape == (5, eng.nx)
+    np.testing.assert_array_equal(X[:, 0], [1, 1, 2, 3, 3])
+    np.testing.assert_array_equal(t, [0.0, 0.1, 0.2, 0.3, 0.4])
+    d = log.state_rows(3)  # no room left: an array of its own, stacked at the end
+    d[:] = 4.0
+    log.add_chunk(np.array([0.5, 0.6, 0.7]), d, np.zeros((3, ny)))
+    t, X, _, _ = log._columns()
+    assert not np.shares_memory(X, a)
+    np.testing.assert_array_equal(X[:, 0], [1, 1, 2, 3, 3, 4, 4, 4])
