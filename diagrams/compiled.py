@@ -41,7 +41,13 @@ from admittance.blocks.namespaces import BufferedFunction, casadi_xp, to_casadi
 from .build import BuiltDiagram
 from .codegen import CompileInfo, generate_source, load_library
 from .engine import Engine, TracedDerivative
-from .native_rk4 import SOURCE_KEY, quiet_run_source, static_name
+from .native_rk4 import (
+    SOURCE_KEY,
+    native_wrappers_known,
+    quiet_run_source,
+    row_source,
+    static_name,
+)
 from .runners import rk4_step
 
 __all__ = ["BackendWarning", "CompiledDiagram", "UntraceableBlockError", "flat_column",
@@ -222,6 +228,7 @@ class CompiledDiagram:
         self.compile_info: CompileInfo | None = None
         self._chunk_functions: dict[int, ca.Function] = {}
         self._quiet_functions: dict[int, ca.Function] = {}
+        self._row_function: ca.Function | None = None
         self._advance: ca.Function | None = None
         if jit:
             self._load_library(jit_flags)
@@ -279,6 +286,7 @@ class CompiledDiagram:
         self._batch_calls: dict[tuple[int, int], BufferedFunction] = {}
         self._quiet_calls: dict[int, BufferedFunction] = {}
         self._step_call: BufferedFunction | None = None
+        self._row_call: BufferedFunction | None = None
 
     def bound(self, params: Any = None) -> CompiledDiagram:
         """A copy for one run, with other values of the symbolic parameters
@@ -364,12 +372,13 @@ class CompiledDiagram:
         which the step and the loops are generated deterministically: a hit
         skips building them, which costs more than the tracing itself.
         """
-        # On a matrix graph the quiet runs are plain C loops around the generated
-        # rhs (native_rk4: one pass over the state per stage instead of CasADi's
-        # thirteen per step); a scalar graph's RK4 step is straight-line code
-        # with common subexpressions merged across the stages.
-        native = self.S is ca.MX
-        key = "\0".join(["rk4-segments-4", f"native-quiet-{SOURCE_KEY}" if native else "",
+        # On a matrix graph the quiet runs and the logged rows are plain C loops
+        # around the generated rhs and outputs (native_rk4: one pass over the
+        # state per stage instead of CasADi's thirteen per step, one call per
+        # logged row); a scalar graph's RK4 step is straight-line code with
+        # common subexpressions merged across the stages.
+        native = self.S is ca.MX and native_wrappers_known()
+        key = "\0".join(["rk4-segments-4", f"native-{SOURCE_KEY}" if native else "",
                           repr(self.CHUNKS), repr(self.QUIET),
                           self.rhs.serialize(), self.outputs.serialize()])
 
@@ -379,24 +388,24 @@ class CompiledDiagram:
             if not native:
                 return generate_source([*loops, *(self._quiet(k) for k in self.QUIET)],
                                        "admittance_rk4")
-            rhs = self.rhs
-            text = generate_source([*loops, rhs], "admittance_rk4")
+            rhs, outputs = self.rhs, self.outputs
+            text = generate_source([*loops, rhs, outputs], "admittance_rk4")
+            work = [(f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in (rhs, outputs)]
             inner = static_name(text, rhs.name())
-            if inner is None:  # a CasADi that writes its wrappers otherwise
-                return generate_source([*loops, *(self._quiet(k) for k in self.QUIET)],
-                                       "admittance_rk4")
-            work = (rhs.sz_arg(), rhs.sz_res(), rhs.sz_iw(), rhs.sz_w())
-            return text + quiet_run_source(inner, self.engine.nx, self.xdu.numel(),
-                                           self.p.numel(), work, self.QUIET)
+            return (text + quiet_run_source(inner, self.engine.nx, self.xdu.numel(),
+                                            self.p.numel(), work[0], self.QUIET)
+                    + row_source(inner, static_name(text, outputs.name()), self.engine.nx,
+                                 int(self.offsets[-1]), work[0], work[1], self.ROW_STEPS))
 
         if flags == "auto" and self.S is ca.MX:  # loops over vectors: see jit_flags
             flags = "auto-O3"
         names = ["rk4_step", *(f"rk4_{n}" for n in self.CHUNKS if n > 1),
-                 *(f"rk4_quiet_{k}" for k in self.QUIET)]
+                 *(f"rk4_quiet_{k}" for k in self.QUIET), *(["rk4_row"] if native else [])]
         loaded, self.compile_info = load_library(key, source, "admittance_rk4", names,
                                                  flags=flags)
         self.step = loaded["rk4_step"]
         self._chunk_functions = {n: loaded[f"rk4_{n}"] for n in self.CHUNKS if n > 1}
+        self._row_function = loaded.get("rk4_row")
         self._quiet_functions = {k: loaded[f"rk4_quiet_{k}"] for k in self.QUIET}
 
     def _used_discrete(self, dx: Any, y: Any) -> tuple[Any, Any]:
@@ -433,6 +442,9 @@ class CompiledDiagram:
     #: The lengths of the runs that log nothing (:meth:`run_logged`), each four
     #: of the next: the steps between two logged rows take a few calls.
     QUIET = (256, 64, 16, 4, 1)
+    #: The most steps one call of the C library's logged row (``rk4_row``) takes: the
+    #: row's outputs and the steps to the next row, the rest in quiet runs.
+    ROW_STEPS = 256
 
     def verify(self, t: float, x: np.ndarray) -> None:
         """Compare the traced functions with the numeric engine at ``(t, x)``.
@@ -643,7 +655,7 @@ class CompiledDiagram:
         first = (-first_step) % log_every
         kept = np.unique(np.concatenate([[0], np.arange(first, n, log_every)]))
         bounds = np.append(kept, n)
-        if self._step_call is None:  # the step itself: no mapaccum around one step
+        if self._step_call is None and self._row_function is None:  # no mapaccum of one
             self._step_call = BufferedFunction(self.step)
         # h, xd and p are the same for every call of this run: written into each
         # function's buffers once, so a call copies only the state and its times
@@ -653,22 +665,33 @@ class CompiledDiagram:
 
         def call(fn: BufferedFunction, x: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
             if id(fn) not in prepared:
-                for buffer, value in zip(fn.args[2:], fixed, strict=True):
+                for buffer, value in zip(fn.args[2:5], fixed, strict=True):
                     buffer[:] = value
                 prepared[id(fn)] = fn
             fn.args[0][:] = x
-            fn.args[1][:] = t
+            fn.args[1][:len(t)] = t
+            if len(fn.args) > 5:  # the logged row's step count
+                fn.args[5][0] = len(t)
             fn.evaluate()
             return fn.res
 
+        # the C library's logged row (outputs and the steps to the next row in one
+        # call), or the step and quiet runs
+        if self._row_call is None and self._row_function is not None:
+            self._row_call = BufferedFunction(self._row_function)
+        row, most = self._row_call, self.ROW_STEPS
         states = rows(len(kept)) if rows is not None else np.empty((len(kept), self.engine.nx))
         ys = np.empty((len(kept), self.offsets[-1]))
         x = np.asarray(x0, dtype=float)
         for r, (a, b) in enumerate(itertools.pairwise(bounds)):
             states[r] = x
-            x, y = call(self._step_call, x, times[a:a + 1])
+            if row is not None:
+                done = min(b, a + most)
+                y, x = call(row, x, times[a:done])
+            else:
+                x, y = call(self._step_call, x, times[a:a + 1])
+                done = a + 1
             ys[r] = y
-            done = a + 1
             for k in self.QUIET:
                 while b - done >= k:
                     x = call(self.quiet_segment(k), x, times[done:done + k])[0]

@@ -25,7 +25,8 @@ import hashlib
 import re
 from collections.abc import Sequence
 
-__all__ = ["SOURCE_KEY", "quiet_run_source", "static_name"]
+__all__ = ["SOURCE_KEY", "native_wrappers_known", "quiet_run_source", "row_source",
+           "static_name"]
 
 
 def static_name(source: str, name: str) -> str | None:
@@ -51,20 +52,18 @@ def static_name(source: str, name: str) -> str | None:
 
 _RUN = """
 /* RK4 runs that return the last state only (admittance.diagrams.native_rk4). */
-static int admittance_rk4_run(const casadi_real** arg, casadi_real** res, casadi_int* iw,
-                              casadi_real* w, casadi_int steps) {{
+static int admittance_rk4_core(const casadi_real* x0, const casadi_real* times, casadi_real h,
+                               const casadi_real* xd, const casadi_real* p, casadi_int steps,
+                               casadi_real* out, const casadi_real** fa, casadi_real** fr,
+                               casadi_int* iw, casadi_real* w) {{
   const casadi_int nx = {nx};
-  const casadi_real *times = arg[1];
-  const casadi_real h = arg[2] ? arg[2][0] : 0;
   const casadi_real c = 0.5 * h, c6 = h / 6.0;
   casadi_real *restrict x = w, *restrict xs = w + nx, *restrict k = w + 2 * nx;
   casadi_real *restrict acc = w + 3 * nx, *wf = w + 4 * nx, t, ts;
-  const casadi_real **fa = arg + 5;
-  casadi_real **fr = res + 1;
   casadi_int i, j;
-  for (i = 0; i < nx; ++i) x[i] = arg[0] ? arg[0][i] : 0;
-  fa[2] = arg[3];
-  fa[3] = arg[4];
+  for (i = 0; i < nx; ++i) x[i] = x0 ? x0[i] : 0;
+  fa[2] = xd;
+  fa[3] = p;
   for (j = 0; j < steps; ++j) {{
     t = times ? times[j] : 0;
     ts = t;  /* k1 = f(t, x) */
@@ -83,14 +82,84 @@ static int admittance_rk4_run(const casadi_real** arg, casadi_real** res, casadi
     if ({rhs}(fa, fr, iw, wf, 0)) return 1;
     for (i = 0; i < nx; ++i) x[i] = x[i] + c6 * (acc[i] + k[i]);
   }}
-  if (res[0]) for (i = 0; i < nx; ++i) res[0][i] = x[i];
+  if (out) for (i = 0; i < nx; ++i) out[i] = x[i];
   return 0;
+}}
+
+static int admittance_rk4_run(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+                              casadi_real* w, casadi_int steps) {{
+  return admittance_rk4_core(arg[0], arg[1], arg[2] ? arg[2][0] : 0, arg[3], arg[4], steps,
+                             res[0], arg + 5, res + 1, iw, w);
 }}
 
 static const casadi_int admittance_rk4_s_x[3] = {{{nx}, 1, 1}};
 static const casadi_int admittance_rk4_s_h[3] = {{1, 1, 1}};
 static const casadi_int admittance_rk4_s_xd[3] = {{{nxd}, 1, 1}};
 static const casadi_int admittance_rk4_s_p[3] = {{{np}, 1, 1}};
+"""
+
+_ROW = """
+/* A logged row: the outputs at (t_0, x_0), then n <= {kmax} RK4 steps (n an input). */
+static const casadi_int admittance_rk4_s_y[3] = {{{ny}, 1, 1}};
+static const casadi_int admittance_rk4_s_trow[3] = {{1, {kmax}, 1}};
+
+CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+                                casadi_real* w, int mem) {{
+  const casadi_real **fa = arg + 6;
+  casadi_real **fr = res + 2;
+  casadi_real t0 = arg[1] ? arg[1][0] : 0, nf = arg[5] ? arg[5][0] : 0;
+  casadi_int n = nf > {kmax} ? {kmax} : (nf > 0 ? (casadi_int) nf : 0);
+  if (res[0]) {{
+    fa[0] = &t0; fa[1] = arg[0]; fa[2] = arg[3]; fa[3] = arg[4]; fr[0] = res[0];
+    if ({outputs}(fa, fr, iw, w, 0)) return 1;
+  }}
+  return admittance_rk4_core(arg[0], arg[1], arg[2] ? arg[2][0] : 0, arg[3], arg[4], n,
+                             res[1], fa, fr, iw, w);
+}}
+CASADI_SYMBOL_EXPORT int {name}_checkout(void) {{ return 0; }}
+CASADI_SYMBOL_EXPORT void {name}_release(int mem) {{ }}
+CASADI_SYMBOL_EXPORT void {name}_incref(void) {{ }}
+CASADI_SYMBOL_EXPORT void {name}_decref(void) {{ }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return 6; }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return 2; }}
+CASADI_SYMBOL_EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
+CASADI_SYMBOL_EXPORT const char* {name}_name_in(casadi_int i) {{
+  static const char* names[6] = {{"x0", "t", "h", "xd", "p", "n"}};
+  return i >= 0 && i < 6 ? names[i] : 0;
+}}
+CASADI_SYMBOL_EXPORT const char* {name}_name_out(casadi_int i) {{
+  return i == 0 ? "y0" : (i == 1 ? "x" : 0);
+}}
+CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{
+  switch (i) {{
+    case 0: return admittance_rk4_s_x;
+    case 1: return admittance_rk4_s_trow;
+    case 2: return admittance_rk4_s_h;
+    case 3: return admittance_rk4_s_xd;
+    case 4: return admittance_rk4_s_p;
+    case 5: return admittance_rk4_s_h;
+    default: return 0;
+  }}
+}}
+CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{
+  return i == 0 ? admittance_rk4_s_y : (i == 1 ? admittance_rk4_s_x : 0);
+}}
+CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
+                                     casadi_int *sz_w) {{
+  if (sz_arg) *sz_arg = {sz_arg};
+  if (sz_res) *sz_res = {sz_res};
+  if (sz_iw) *sz_iw = {sz_iw};
+  if (sz_w) *sz_w = {sz_w};
+  return 0;
+}}
+CASADI_SYMBOL_EXPORT int {name}_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
+                                           casadi_int *sz_iw, casadi_int *sz_w) {{
+  if (sz_arg) *sz_arg = {sz_arg}*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = {sz_res}*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = {sz_iw}*sizeof(casadi_int);
+  if (sz_w) *sz_w = {sz_w}*sizeof(casadi_real);
+  return 0;
+}}
 """
 
 _API = """
@@ -144,9 +213,27 @@ CASADI_SYMBOL_EXPORT int {name}_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 """
 
 
+_KNOWN: bool | None = None
+
+
+def native_wrappers_known() -> bool:
+    """Whether this CasADi writes its exported wrappers the way :func:`static_name`
+    reads them (checked once, on a one-line function)."""
+    global _KNOWN
+    if _KNOWN is None:
+        import casadi as ca
+
+        from .codegen import generate_source
+
+        x = ca.SX.sym("x")
+        _KNOWN = static_name(generate_source([ca.Function("probe", [x], [x])], "probe"),
+                             "probe") is not None
+    return _KNOWN
+
+
 #: A digest of the C templates above, part of the library's cache key: an edited
 #: template never loads a library built from the old one.
-SOURCE_KEY = hashlib.sha256((_RUN + _API).encode()).hexdigest()[:16]
+SOURCE_KEY = hashlib.sha256((_RUN + _API + _ROW).encode()).hexdigest()[:16]
 
 
 def quiet_run_source(rhs: str, nx: int, nxd: int, np_: int, rhs_work: Sequence[int],
@@ -172,3 +259,25 @@ def quiet_run_source(rhs: str, nx: int, nxd: int, np_: int, rhs_work: Sequence[i
     for k in lengths:
         text += _API.format(name=f"{prefix}{int(k)}", k=int(k), **sizes)
     return text
+
+
+def row_source(rhs: str, outputs: str, nx: int, ny: int, rhs_work: Sequence[int],
+               outputs_work: Sequence[int], max_steps: int, name: str = "rk4_row") -> str:
+    """C for ``name``: ``(x0[nx], t[1 x max_steps], h, xd, p, n) -> (y0[ny], x_n)``.
+
+    A logged row in one call: the outputs at ``(t[0], x0)`` (the generated
+    ``outputs``, static name ``outputs``), then ``n`` (at most ``max_steps``)
+    RK4 steps as :func:`quiet_run_source`'s, which it needs in the same file.
+    ``rhs_work`` and ``outputs_work`` are the two functions' ``(sz_arg,
+    sz_res, sz_iw, sz_w)``.
+
+    Examples
+    --------
+    >>> "rk4_row_work" in row_source("f1", "f2", 3, 2, (4, 1, 0, 10), (4, 1, 0, 5), 16)
+    True
+    """
+    r = [int(v) for v in rhs_work]
+    o = [int(v) for v in outputs_work]
+    sizes = {"sz_arg": 6 + max(r[0], o[0]), "sz_res": 2 + max(r[1], o[1]),
+             "sz_iw": max(r[2], o[2]), "sz_w": max(4 * int(nx) + r[3], o[3])}
+    return _ROW.format(name=name, outputs=outputs, ny=int(ny), kmax=int(max_steps), **sizes)

@@ -517,3 +517,24 @@ def test_the_run_log_keeps_compiled_states_in_one_reserved_array():
     t, X, _, _ = log._columns()
     assert not np.shares_memory(X, a)
     np.testing.assert_array_equal(X[:, 0], [1, 1, 2, 3, 3, 4, 4, 4])
+
+
+@pytest.mark.skipif(not _HAVE_CC, reason="no C compiler on this machine")
+@pytest.mark.parametrize(("first_step", "every", "n"), [(0, 5, 37), (3, 7, 37), (1, 100, 37),
+                                                        (0, 300, 700), (5, 1000, 700)])
+def test_native_logged_rows_equal_the_full_segment_bit_for_bit(first_step, every, n):
+    """The C library's logged row (outputs, then up to ROW_STEPS steps) and quiet runs
+    against the CasADi graph's full segment: the same kept rows, outputs and final state,
+    bit for bit, also for rows further apart than one call of the row takes."""
+    compiled = CompiledDiagram(_library_built(), jit=True, graph="MX")
+    assert compiled._row_function is not None and n > 256 * (every > 256)
+    x0 = compiled.engine.initial_state()
+    h = 1e-3
+    times = 0.01 + h * np.arange(n)
+    _, states, ys, x_end = compiled.run_segment(x0, 0.01, h, n)
+    kept, s, y, x, ok = compiled.run_logged(x0, times, h, first_step, every)
+    want = [0, *[i for i in range(1, n) if (first_step + i) % every == 0]]
+    assert ok and kept.tolist() == want
+    np.testing.assert_array_equal(s, states[want])
+    np.testing.assert_array_equal(y, ys[want])
+    np.testing.assert_array_equal(x, x_end)
