@@ -382,6 +382,7 @@ class PolicyAdmittance(_DeviationModel):
                        description="exploration added to the policy's torque")
         self.add_parameter("q0", q0)
         self.add_parameter("bandwidth", w)
+        self._target_memo: tuple | None = None
 
     def static_reference(self, K: Any, q_d: Any, tau_hat: Any, phi: Any = 0.0) -> np.ndarray:
         """The policy's ``q_r = q0 + K1^-1 (tau_hat + phi - K2 (q_d - q0))`` (numpy)."""
@@ -394,7 +395,16 @@ class PolicyAdmittance(_DeviationModel):
     def _accel(self, t, delta, rate, u, p, xp):
         n = self._n
         q_d, tau_hat, K, phi = u[0], u[3], u[4], u[5]
-        K1, K2 = K[:, :n], K[:, n:]
-        target = _solve_or_nan(K1, tau_hat + phi - (K1 + K2) @ (q_d - p.q0), xp)
+        memo = self._target_memo
+        if xp is not np and memo is not None and all(
+                a is b for a, b in zip(memo[:5], (q_d, tau_hat, K, phi, p.q0), strict=True)):
+            target = memo[5]  # traced: the output's solve, reused by the derivative
+        else:
+            K1, K2 = K[:, :n], K[:, n:]
+            target = _solve_or_nan(K1, tau_hat + phi - (K1 + K2) @ (q_d - p.q0), xp)
+            if xp is not np:
+                # the output qdd_r and the derivative are traced with the same inputs:
+                # one solve node, evaluated once per RK4 stage, not two
+                self._target_memo = (q_d, tau_hat, K, phi, p.q0, target)
         w = p.bandwidth
         return w * w * (target - delta) - 2.0 * w * rate

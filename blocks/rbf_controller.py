@@ -277,6 +277,7 @@ class RBFController(Continuous):
         for key, value in values.items():
             self.add_parameter(key, self.check_parameter(key, value))
         self._compiled: dict[tuple, tuple] = {}
+        self._bases_memo: tuple | None = None
 
     @property
     def n(self) -> int:
@@ -334,12 +335,14 @@ class RBFController(Continuous):
         return (x[..., :a].reshape(*lead, n, n, nq), x[..., a:b].reshape(*lead, n, n, nc),
                 x[..., b:].reshape(*lead, n, nq))
 
-    def _symbolic(self, x: Any, u: tuple, p: Any, derivative: bool) -> Any:
+    def _symbolic(self, x: Any, u: tuple, p: Any, derivative: bool,
+                  bases: Any = None) -> Any:
         """The control law (or, with ``derivative``, the update laws) on CasADi columns.
 
         ``x`` and ``u`` are SX or MX columns; ``p`` holds the layers and the gains
-        (numbers or symbols).  Returns ``(tau, M_hat, C_hat, G_hat, s, weight_norms)``
-        or the state derivative.
+        (numbers or symbols); ``bases``, when given, is ``[Z_q; Z_qd]`` evaluated
+        already (else the layers are evaluated at ``q`` and ``qd``).  Returns
+        ``(tau, M_hat, C_hat, G_hat, s, weight_norms)`` or the state derivative.
         """
         n, nq = self._n, self._nq
         nc = nq + self._nqd
@@ -348,8 +351,11 @@ class RBFController(Continuous):
         lam = _column(p.Lambda)
         e, ed = q - q_r, qd - qd_r
         s, v, vd = ed + lam * e, qd_r - lam * e, qdd_r - lam * ed
-        zq = p.q_layer(q, xp=ca)
-        zc = ca.vertcat(zq, p.qd_layer(qd, xp=ca))
+        if bases is None:
+            zq = p.q_layer(q, xp=ca)
+            zc = ca.vertcat(zq, p.qd_layer(qd, xp=ca))
+        else:
+            zq, zc = bases[:nq], bases
 
         # The weights of entry ij are x[ij*N : (ij+1)*N] (row-major (n, n, N)), so
         # CasADi's column-major reshape to N x n^2 is W^T without moving a number:
@@ -398,11 +404,12 @@ class RBFController(Continuous):
             found = self._compiled[key] = (p.q_layer, p.qd_layer, _Packed(out), _Packed(der))
         return found[2], found[3]
 
-    def _functions(self, p: Any, kind: Any, norms: bool = True
+    def _functions(self, p: Any, kind: Any, norms: bool = True, bases: bool = False
                    ) -> tuple[ca.Function, ca.Function]:
         """The packed output and derivative of the layers in ``p``, on ``kind`` (SX or MX)
         symbols (see :meth:`_numeric` for the packing); without the weight norms at the
-        end of the output when ``norms`` is false."""
+        end of the output when ``norms`` is false; with ``bases`` the evaluated bases
+        ``[Z_q; Z_qd]`` are their second input (:meth:`_traced` shares them)."""
         n, nx = self._n, sum(self._sizes)
         # The weights are an input of their own: in generated C a call then
         # reads them where they are (a pointer into the diagram's state), where
@@ -413,17 +420,20 @@ class RBFController(Continuous):
         *u, K, lam, gains = (sym[int(a):int(b)] for a, b in itertools.pairwise(cuts))
         par = types.SimpleNamespace(q_layer=p.q_layer, qd_layer=p.qd_layer, K=K, Lambda=lam,
                                     **{g: gains[i] for i, g in enumerate(_GAINS)})
-        tau, M, C, G, s, weight_norms = self._symbolic(x, u, par, derivative=False)
+        zb = kind.sym("bases", self._nq + self._nqd) if bases else None
+        head = [x, zb] if bases else [x]
+        tau, M, C, G, s, weight_norms = self._symbolic(x, u, par, False, zb)
         # A scalar graph calls them as one node each (see _traced): inlined, they
         # would be the scalar expansion the kernels exist to avoid.  A matrix graph
         # takes their few dozen matrix operations in: its C then writes the update
         # laws straight into the right-hand side's output, one copy of the 6,860
         # weights' derivatives per stage fewer (the Panda's step 9 % faster).
         opts = {"always_inline": True} if kind is ca.MX else {"never_inline": True}
-        out = ca.Function("rbf_output", [x, sym], [ca.vertcat(
+        out = ca.Function("rbf_output", [*head, sym], [ca.vertcat(
             tau, ca.reshape(M.T, -1, 1), ca.reshape(C.T, -1, 1), G, s,
             *([weight_norms] if norms else []))], opts)
-        der = ca.Function("rbf_derivative", [x, sym], [self._symbolic(x, u, par, True)], opts)
+        der = ca.Function("rbf_derivative", [*head, sym], [self._symbolic(x, u, par, True, zb)],
+                          opts)
         return out, der
 
     def _kernels(self, p: Any, kind: Any) -> tuple[ca.Function, ca.Function]:
@@ -435,7 +445,8 @@ class RBFController(Continuous):
         found = self._compiled.get(key)
         if found is None:
             found = self._compiled[key] = (p.q_layer, p.qd_layer,
-                                           *self._functions(p, kind, norms=False))
+                                           *self._functions(p, kind, norms=False,
+                                                            bases=True))
         return found[2], found[3]
 
     def _traced(self, x: Any, u: tuple, p: Any, derivative: bool) -> Any:
@@ -454,9 +465,10 @@ class RBFController(Continuous):
         out, der = self._kernels(p, ca.MX if isinstance(x, ca.MX) else ca.SX)
         packed = ca.vertcat(*u, _column(p.K), _column(p.Lambda),
                             *(getattr(p, g) for g in _GAINS))
+        zb = self._traced_bases(u, p)
         if derivative:
-            return der(x, packed)
-        y = out(x, packed)
+            return der(x, zb, packed)
+        y = out(x, zb, packed)
         n, nn = self._n, self._n * self._n
         # The weight norms outside the call: the graph then drops them where only
         # tau is used (every RK4 stage), where in the call they cost 3 x 6,860
@@ -466,6 +478,20 @@ class RBFController(Continuous):
         return (y[:n], ca.reshape(y[n:n + nn], n, n).T,
                 ca.reshape(y[n + nn:n + 2 * nn], n, n).T, y[n + 2 * nn:2 * n + 2 * nn],
                 y[2 * n + 2 * nn:3 * n + 2 * nn], norms)
+
+    def _traced_bases(self, u: tuple, p: Any) -> Any:
+        """``[Z_q(q); Z_qd(qd)]`` on the trace's symbols, once for the output and the
+        derivative of the same evaluation (the engine hands both the same inputs):
+        the two calls then share one evaluation of the Gaussians, where each kernel
+        evaluated its own (168 ``exp`` per RK4 stage on the 7-joint loop)."""
+        memo = self._bases_memo
+        if memo is not None and memo[0] is u[0] and memo[1] is u[1] \
+                and memo[2] is p.q_layer and memo[3] is p.qd_layer:
+            return memo[4]
+        zq = p.q_layer(u[0], xp=ca)
+        zb = ca.vertcat(zq, p.qd_layer(u[1], xp=ca))
+        self._bases_memo = (u[0], u[1], p.q_layer, p.qd_layer, zb)
+        return zb
 
     # -- block methods ----------------------------------------------------------------
     def output(self, t, x, u, p, xp):
