@@ -594,9 +594,12 @@ def spd_solve(A: Any, b: Any) -> Any:
 
 
 def arm_expressions(symbols: dict[str, Any], M: Any, C: Any, G: Any, kappa: Any,
-                    kappa_pose: Any, J: Any, T: Any, V: Any) -> dict[str, Any]:
+                    kappa_pose: Any, J: Any, T: Any, V: Any, bias: Any = None
+                    ) -> dict[str, Any]:
     """The expressions every arm model compiles, from its ``M``, ``C``, ``G``,
-    kinematics and energies (the planar generator and the URDF reader share it)."""
+    kinematics and energies (the planar generator and the URDF reader share it);
+    ``bias``, when given, is ``C qd + G`` computed another way (recursive
+    Newton-Euler) for the forward dynamics."""
     q, qd, tau, tau_ext = (symbols[k] for k in ("q", "qd", "tau", "tau_ext"))
     # The velocity products by differentiation, not through the n x n matrix C:
     # with C in Christoffel form, C^T qd = dT/dq and C qd = (dM/dt) qd - dT/dq,
@@ -615,7 +618,8 @@ def arm_expressions(symbols: dict[str, Any], M: Any, C: Any, G: Any, kappa: Any,
         "J": J,
         "J_pose": ca.jacobian(kappa_pose, q),
         "Jdot_qd": ca.jtimes(J @ qd, q, qd),  # d/dt(J) qd = d(J qd)/dq qd, qd held fixed
-        "forward_dynamics": spd_solve(M, tau - tau_ext - C_qd - G),
+        "forward_dynamics": spd_solve(M, tau - tau_ext - C_qd - G if bias is None
+                                      else tau - tau_ext - bias),
         "kinetic_energy": T,
         "potential_energy": V,
         "energy": T + V,

@@ -556,10 +556,57 @@ def urdf_expressions(
     symbols = {"q": q, "qd": qd, "tau": tau, "tau_ext": tau_ext}
     from .robot_model import arm_expressions  # robot_model imports this module
 
+    # The forward dynamics' bias C qd + G by recursive Newton-Euler on a chain of
+    # revolute joints: on the Panda 1,700 instructions where M qd differentiated
+    # and G take 9,400 (the forward dynamics 10,300 -> 4,600).
+    bias = None
+    if all(j.type != "prismatic" for j in chain):
+        bias = _rnea_bias(q, qd, axes, origins, frames, mass, com, inertia_c, g)
     expressions = {
-        **arm_expressions(symbols, M, C, G, kappa, kappa_pose, J, T_kin, V),
+        **arm_expressions(symbols, M, C, G, kappa, kappa_pose, J, T_kin, V, bias=bias),
         "rotation": R_tip,
         "J_spatial": ca.vertcat(J, Jw_tip),
     }
     arm = _describe(name, where, links, joints, base, tip, chain, g)
     return arm, symbols, expressions
+
+
+def _rnea_bias(q: ca.SX, qd: ca.SX, axes: list, origins: list, frames: list,
+               mass: np.ndarray, com: list, inertia_c: list, g: np.ndarray) -> ca.SX:
+    """``C(q, qd) qd + G(q)`` of a chain of revolute joints by recursive Newton-Euler.
+
+    All vectors in the base frame: joint ``i`` turns about ``axes[i]`` through
+    ``origins[i]``; body ``b`` (joint ``b - 1``'s child) has its frame
+    ``frames[b - 1]``, its mass, its centre of mass ``com[b]`` in that frame and
+    its inertia about it ``inertia_c[b]``.  Gravity enters as an upward
+    acceleration of the base (``-g``).  With ``qdd = 0`` the torques are the
+    bias of ``M qdd + C qd + G = tau``.
+    """
+    n = len(axes)
+    w, dw = ca.SX.zeros(3), ca.SX.zeros(3)  # angular velocity and acceleration
+    acc = ca.DM(-np.asarray(g, dtype=float))  # acceleration of the current joint's origin
+    forces, moments, arms = [], [], []
+    for i in range(n):
+        if i > 0:  # the origin of joint i, fixed in body i (joint i - 1's child)
+            r = origins[i] - origins[i - 1]
+            acc = acc + ca.cross(dw, r) + ca.cross(w, ca.cross(w, r))
+        wz = axes[i] * qd[i]
+        dw = dw + ca.cross(w, wz)
+        w = w + wz
+        b = i + 1
+        R, p = frames[i]
+        c = p + R @ ca.DM(com[b]) - origins[i]  # centre of mass from the joint's origin
+        a_c = acc + ca.cross(dw, c) + ca.cross(w, ca.cross(w, c))
+        inertia = R @ ca.DM(inertia_c[b]) @ R.T
+        forces.append(mass[b] * a_c)
+        moments.append(inertia @ dw + ca.cross(w, inertia @ w) + ca.cross(c, mass[b] * a_c))
+        arms.append(origins[i + 1] - origins[i] if i + 1 < n else None)
+    tau = [None] * n
+    f, m = ca.SX.zeros(3), ca.SX.zeros(3)
+    for i in reversed(range(n)):  # moments about joint i's origin
+        if i + 1 < n:
+            m = m + ca.cross(arms[i], f)
+        f = f + forces[i]
+        m = m + moments[i]
+        tau[i] = ca.dot(axes[i], m)
+    return ca.vertcat(*tau)

@@ -161,6 +161,34 @@ def test_every_standard_arm_matches_pinocchio(name: str) -> None:
     assert max(err.values()) < TOL, err
 
 
+@pytest.mark.parametrize("name", sorted(STANDARD_ARMS))
+def test_forward_dynamics_by_newton_euler_equals_the_differentiated_bias(name: str) -> None:
+    """Chains of revolute joints get C qd + G by recursive Newton-Euler in the forward
+    dynamics; it equals M^-1 (tau - tau_ext - C qd - G) with the differentiated C qd, and
+    takes fewer instructions."""
+    model = ArmModel.from_urdf(name)
+    assert "prismatic" not in model.params.joint_types  # revolute or continuous
+    fd, M = model.functions["forward_dynamics"], model.functions["M"]
+    assert fd.n_instructions() < M.n_instructions() + model.functions["C_qd"].n_instructions()
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        q, qd = rng.uniform(-np.pi, np.pi, model.n), rng.uniform(-3, 3, model.n)
+        tau, tau_ext = rng.normal(0, 10, model.n), rng.normal(0, 5, model.n)
+        want = np.linalg.solve(model.M(q), tau - tau_ext - model.C_qd(q, qd) - model.G(q))
+        np.testing.assert_allclose(model.qdd(q, qd, tau, tau_ext), want, rtol=1e-10,
+                                   atol=1e-10 * np.abs(want).max())
+
+
+def test_a_revolute_spatial_arm_matches_pinocchio() -> None:
+    """Newton-Euler's bias on skew axes and tilted inertias (SPATIAL, its prismatic joint
+    made revolute), against Pinocchio's articulated-body algorithm."""
+    text = SPATIAL.replace('type="prismatic"', 'type="revolute"', 1)
+    model = ArmModel.from_urdf(text)
+    assert model.params.joint_types == ("revolute",) * 3
+    err = _errors(model, _pinocchio(model, text), states=20)
+    assert max(err.values()) < TOL, err
+
+
 def test_the_fingers_are_loads(panda: ArmModel) -> None:
     """Without the fingers' masses G changes: they are kept, not dropped."""
     text = open(panda.params.source, encoding="utf-8").read()
