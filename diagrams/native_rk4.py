@@ -98,14 +98,12 @@ static const casadi_int admittance_rk4_s_xd[3] = {{{nxd}, 1, 1}};
 static const casadi_int admittance_rk4_s_p[3] = {{{np}, 1, 1}};
 """
 
+# A logged row: the outputs at (t_0, x_0), then n <= kmax RK4 steps (n an input).
 _ROW = """
-/* A logged row: the outputs at (t_0, x_0), then n <= {kmax} RK4 steps (n an input). */
 static const casadi_int admittance_rk4_s_y[3] = {{{ny}, 1, 1}};
 static const casadi_int admittance_rk4_s_trow[3] = {{1, {kmax}, 1}};
-
-CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw,
-                                casadi_real* w, int mem) {{
-  const casadi_real **fa = arg + 6;
+"""
+_ROW_BODY = """  const casadi_real **fa = arg + 6;
   casadi_real **fr = res + 2;
   casadi_real t0 = arg[1] ? arg[1][0] : 0, nf = arg[5] ? arg[5][0] : 0;
   casadi_int n = nf > {kmax} ? {kmax} : (nf > 0 ? (casadi_int) nf : 0);
@@ -114,85 +112,42 @@ CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casa
     if ({outputs}(fa, fr, iw, w, 0)) return 1;
   }}
   return admittance_rk4_core(arg[0], arg[1], arg[2] ? arg[2][0] : 0, arg[3], arg[4], n,
-                             res[1], fa, fr, iw, w);
-}}
-CASADI_SYMBOL_EXPORT int {name}_checkout(void) {{ return 0; }}
-CASADI_SYMBOL_EXPORT void {name}_release(int mem) {{ }}
-CASADI_SYMBOL_EXPORT void {name}_incref(void) {{ }}
-CASADI_SYMBOL_EXPORT void {name}_decref(void) {{ }}
-CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return 6; }}
-CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return 2; }}
-CASADI_SYMBOL_EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
-CASADI_SYMBOL_EXPORT const char* {name}_name_in(casadi_int i) {{
-  static const char* names[6] = {{"x0", "t", "h", "xd", "p", "n"}};
-  return i >= 0 && i < 6 ? names[i] : 0;
-}}
-CASADI_SYMBOL_EXPORT const char* {name}_name_out(casadi_int i) {{
-  return i == 0 ? "y0" : (i == 1 ? "x" : 0);
-}}
-CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{
-  switch (i) {{
-    case 0: return admittance_rk4_s_x;
-    case 1: return admittance_rk4_s_trow;
-    case 2: return admittance_rk4_s_h;
-    case 3: return admittance_rk4_s_xd;
-    case 4: return admittance_rk4_s_p;
-    case 5: return admittance_rk4_s_h;
-    default: return 0;
-  }}
-}}
-CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{
-  return i == 0 ? admittance_rk4_s_y : (i == 1 ? admittance_rk4_s_x : 0);
-}}
-CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
-                                     casadi_int *sz_w) {{
-  if (sz_arg) *sz_arg = {sz_arg};
-  if (sz_res) *sz_res = {sz_res};
-  if (sz_iw) *sz_iw = {sz_iw};
-  if (sz_w) *sz_w = {sz_w};
-  return 0;
-}}
-CASADI_SYMBOL_EXPORT int {name}_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
-                                           casadi_int *sz_iw, casadi_int *sz_w) {{
-  if (sz_arg) *sz_arg = {sz_arg}*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = {sz_res}*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = {sz_iw}*sizeof(casadi_int);
-  if (sz_w) *sz_w = {sz_w}*sizeof(casadi_real);
-  return 0;
-}}
-"""
+                             res[1], fa, fr, iw, w);"""
 
-_API = """
+# A quiet run of k steps.
+_QUIET = """
 static const casadi_int admittance_rk4_s_t{k}[3] = {{1, {k}, 1}};
+"""
+_QUIET_BODY = "  return admittance_rk4_run(arg, res, iw, w, {k});"
 
+# CasADi's C API of an external function, around a body that evaluates it.
+_EXTERNAL = """
 CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw,
                                 casadi_real* w, int mem) {{
-  return admittance_rk4_run(arg, res, iw, w, {k});
+{body}
 }}
 CASADI_SYMBOL_EXPORT int {name}_checkout(void) {{ return 0; }}
 CASADI_SYMBOL_EXPORT void {name}_release(int mem) {{ }}
 CASADI_SYMBOL_EXPORT void {name}_incref(void) {{ }}
 CASADI_SYMBOL_EXPORT void {name}_decref(void) {{ }}
-CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return 5; }}
-CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return 1; }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return {n_in}; }}
+CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return {n_out}; }}
 CASADI_SYMBOL_EXPORT casadi_real {name}_default_in(casadi_int i) {{ return 0; }}
 CASADI_SYMBOL_EXPORT const char* {name}_name_in(casadi_int i) {{
-  static const char* names[5] = {{"x0", "t", "h", "xd", "p"}};
-  return i >= 0 && i < 5 ? names[i] : 0;
+  static const char* names[{n_in}] = {{{in_names}}};
+  return i >= 0 && i < {n_in} ? names[i] : 0;
 }}
-CASADI_SYMBOL_EXPORT const char* {name}_name_out(casadi_int i) {{ return i == 0 ? "x" : 0; }}
+CASADI_SYMBOL_EXPORT const char* {name}_name_out(casadi_int i) {{
+  static const char* names[{n_out}] = {{{out_names}}};
+  return i >= 0 && i < {n_out} ? names[i] : 0;
+}}
 CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{
-  switch (i) {{
-    case 0: return admittance_rk4_s_x;
-    case 1: return admittance_rk4_s_t{k};
-    case 2: return admittance_rk4_s_h;
-    case 3: return admittance_rk4_s_xd;
-    case 4: return admittance_rk4_s_p;
-    default: return 0;
-  }}
+  static const casadi_int* sp[{n_in}] = {{{in_sparsity}}};
+  return i >= 0 && i < {n_in} ? sp[i] : 0;
 }}
 CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{
-  return i == 0 ? admittance_rk4_s_x : 0;
+  static const casadi_int* sp[{n_out}] = {{{out_sparsity}}};
+  return i >= 0 && i < {n_out} ? sp[i] : 0;
 }}
 CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
                                      casadi_int *sz_w) {{
@@ -211,6 +166,27 @@ CASADI_SYMBOL_EXPORT int {name}_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
   return 0;
 }}
 """
+
+#: The inputs every run takes, with their sparsity arrays (the times' one is per function).
+_RUN_INPUTS = [("x0", "admittance_rk4_s_x"), ("t", None), ("h", "admittance_rk4_s_h"),
+               ("xd", "admittance_rk4_s_xd"), ("p", "admittance_rk4_s_p")]
+
+
+def _external(name: str, body: str, inputs: Sequence[tuple[str, str]],
+              outputs: Sequence[tuple[str, str]], sizes: dict[str, int]) -> str:
+    """``body`` wrapped as the external function ``name``: its inputs and outputs as
+    ``(label, sparsity array)`` pairs, its work sizes ``sz_arg``, ``sz_res``, ``sz_iw``,
+    ``sz_w``."""
+    def names(pairs):
+        return ", ".join(f'"{label}"' for label, _ in pairs)
+
+    def arrays(pairs):
+        return ", ".join(sparsity for _, sparsity in pairs)
+
+    return _EXTERNAL.format(name=name, body=body, n_in=len(inputs), n_out=len(outputs),
+                            in_names=names(inputs), out_names=names(outputs),
+                            in_sparsity=arrays(inputs), out_sparsity=arrays(outputs),
+                            **sizes)
 
 
 _KNOWN: bool | None = None
@@ -233,7 +209,8 @@ def native_wrappers_known() -> bool:
 
 #: A digest of the C templates above, part of the library's cache key: an edited
 #: template never loads a library built from the old one.
-SOURCE_KEY = hashlib.sha256((_RUN + _API + _ROW).encode()).hexdigest()[:16]
+SOURCE_KEY = hashlib.sha256("".join([_RUN, _ROW, _ROW_BODY, _QUIET, _QUIET_BODY,
+                                     _EXTERNAL, repr(_RUN_INPUTS)]).encode()).hexdigest()[:16]
 
 
 def quiet_run_source(rhs: str, nx: int, nxd: int, np_: int, rhs_work: Sequence[int],
@@ -256,8 +233,10 @@ def quiet_run_source(rhs: str, nx: int, nxd: int, np_: int, rhs_work: Sequence[i
     sizes = {"sz_arg": 5 + sz_arg, "sz_res": 1 + sz_res, "sz_iw": sz_iw,
              "sz_w": 4 * int(nx) + sz_w}
     text = _RUN.format(nx=int(nx), nxd=int(nxd), np=int(np_), rhs=rhs)
-    for k in lengths:
-        text += _API.format(name=f"{prefix}{int(k)}", k=int(k), **sizes)
+    for k in (int(k) for k in lengths):
+        inputs = [(label, sp or f"admittance_rk4_s_t{k}") for label, sp in _RUN_INPUTS]
+        text += _QUIET.format(k=k) + _external(f"{prefix}{k}", _QUIET_BODY.format(k=k), inputs,
+                                               [("x", "admittance_rk4_s_x")], sizes)
     return text
 
 
@@ -280,4 +259,9 @@ def row_source(rhs: str, outputs: str, nx: int, ny: int, rhs_work: Sequence[int]
     o = [int(v) for v in outputs_work]
     sizes = {"sz_arg": 6 + max(r[0], o[0]), "sz_res": 2 + max(r[1], o[1]),
              "sz_iw": max(r[2], o[2]), "sz_w": max(4 * int(nx) + r[3], o[3])}
-    return _ROW.format(name=name, outputs=outputs, ny=int(ny), kmax=int(max_steps), **sizes)
+    inputs = [(label, sp or "admittance_rk4_s_trow") for label, sp in _RUN_INPUTS]
+    inputs.append(("n", "admittance_rk4_s_h"))  # a number, as CasADi passes every input
+    kmax = int(max_steps)
+    return _ROW.format(ny=int(ny), kmax=kmax) + _external(
+        name, _ROW_BODY.format(kmax=kmax, outputs=outputs), inputs,
+        [("y0", "admittance_rk4_s_y"), ("x", "admittance_rk4_s_x")], sizes)

@@ -410,20 +410,11 @@ def test_run_logged_returns_the_kept_rows_of_the_full_segment():
 def test_a_nan_between_logged_rows_is_caught_and_located():
     """A non-finite state reached between two logged rows ends the run with the step
     located by the numeric re-run, as with every row logged."""
-    from admittance.blocks import SimulationError
+    from admittance.blocks import FunctionBlock, SimulationError
 
-    class Blowup(Function):  # dx/dt = 1 / (0.5 - t): x = -log(0.5 - t), NaN after 0.5
-        def __init__(self, **kw):
-            super().__init__(**kw)
-            self.add_input("u", shape=())
-            self.add_output("y", shape=())
-
-        def output(self, t, u, p, xp):
-            return xp.log(0.5 - u[0])
-
-    d = Diagram("blowup")
+    d = Diagram("blowup")  # dx/dt = log(0.5 - t): NaN after t = 0.5
     clock, one, f = d.add(Integrator(name="clock"), Constant(1.0, name="one"),
-                          Blowup(name="f"))
+                          FunctionBlock(lambda t, u, xp: xp.log(0.5 - u), name="f"))
     x = d.add(Integrator(name="x"))
     d.connect(one.outputs.y, clock.inputs.u)
     d.connect(clock.outputs.y, f.inputs.u)
