@@ -392,19 +392,23 @@ class PolicyAdmittance(_DeviationModel):
         rhs = np.asarray(tau_hat, dtype=float) + phi - K[:, n:] @ (np.asarray(q_d) - q0)
         return q0 + np.linalg.solve(K[:, :n], rhs)
 
-    def _accel(self, t, delta, rate, u, p, xp):
-        n = self._n
-        q_d, tau_hat, K, phi = u[0], u[3], u[4], u[5]
+    def _target(self, q_d, tau_hat, K, phi, q0, xp):
+        """``K1^-1 (tau_hat + phi - (K1 + K2)(q_d - q0))``.  Traced, the output
+        ``qdd_r`` and the derivative are handed the same input symbols, so the second
+        call reuses the first one's solve (one per RK4 stage, not two)."""
+        key = (q_d, tau_hat, K, phi, q0)
         memo = self._target_memo
         if xp is not np and memo is not None and all(
-                a is b for a, b in zip(memo[:5], (q_d, tau_hat, K, phi, p.q0), strict=True)):
-            target = memo[5]  # traced: the output's solve, reused by the derivative
-        else:
-            K1, K2 = K[:, :n], K[:, n:]
-            target = _solve_or_nan(K1, tau_hat + phi - (K1 + K2) @ (q_d - p.q0), xp)
-            if xp is not np:
-                # the output qdd_r and the derivative are traced with the same inputs:
-                # one solve node, evaluated once per RK4 stage, not two
-                self._target_memo = (q_d, tau_hat, K, phi, p.q0, target)
+                a is b for a, b in zip(memo[0], key, strict=True)):
+            return memo[1]
+        n = self._n
+        K1, K2 = K[:, :n], K[:, n:]
+        target = _solve_or_nan(K1, tau_hat + phi - (K1 + K2) @ (q_d - q0), xp)
+        if xp is not np:
+            self._target_memo = (key, target)
+        return target
+
+    def _accel(self, t, delta, rate, u, p, xp):
+        target = self._target(u[0], u[3], u[4], u[5], p.q0, xp)
         w = p.bandwidth
         return w * w * (target - delta) - 2.0 * w * rate

@@ -635,8 +635,10 @@ class CompiledDiagram:
         non-finite between two kept rows and not at them goes unseen, where
         the numeric backend, evaluating every output at every stage, would
         stop).  With ``log_every == 1`` it is
-        :meth:`run_segment`; else each kept row is one call of the step,
-        and the steps up to the next kept row run in the :attr:`QUIET`
+        :meth:`run_segment`; else each kept row is one call of the step (with
+        a matrix graph's C library, of ``rk4_row``: the row's outputs and up
+        to :attr:`ROW_STEPS` steps), and the rest of the steps up to the next
+        kept row run in the :attr:`QUIET`
         lengths, which return the final state only, so nothing is copied
         for the rows the log drops (on the 7-joint Fig. 2 loop, 6,972
         states, that copying took a fifth of the compiled run).  ``rows(k)``,
