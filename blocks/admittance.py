@@ -31,6 +31,7 @@ import numpy as np
 
 from .block import Continuous
 from .errors import BlockError
+from .namespaces import SameInputs
 from .validation import (
     finite_parameter,
     joint_count,
@@ -382,7 +383,7 @@ class PolicyAdmittance(_DeviationModel):
                        description="exploration added to the policy's torque")
         self.add_parameter("q0", q0)
         self.add_parameter("bandwidth", w)
-        self._target_memo: tuple | None = None
+        self._traced_target = SameInputs()
 
     def static_reference(self, K: Any, q_d: Any, tau_hat: Any, phi: Any = 0.0) -> np.ndarray:
         """The policy's ``q_r = q0 + K1^-1 (tau_hat + phi - K2 (q_d - q0))`` (numpy)."""
@@ -394,19 +395,15 @@ class PolicyAdmittance(_DeviationModel):
 
     def _target(self, q_d, tau_hat, K, phi, q0, xp):
         """``K1^-1 (tau_hat + phi - (K1 + K2)(q_d - q0))``.  Traced, the output
-        ``qdd_r`` and the derivative are handed the same input symbols, so the second
-        call reuses the first one's solve (one per RK4 stage, not two)."""
-        key = (q_d, tau_hat, K, phi, q0)
-        memo = self._target_memo
-        if xp is not np and memo is not None and all(
-                a is b for a, b in zip(memo[0], key, strict=True)):
-            return memo[1]
+        ``qdd_r`` and the derivative share one solve
+        (:class:`~admittance.blocks.namespaces.SameInputs`)."""
         n = self._n
-        K1, K2 = K[:, :n], K[:, n:]
-        target = _solve_or_nan(K1, tau_hat + phi - (K1 + K2) @ (q_d - q0), xp)
-        if xp is not np:
-            self._target_memo = (key, target)
-        return target
+
+        def solve():
+            K1, K2 = K[:, :n], K[:, n:]
+            return _solve_or_nan(K1, tau_hat + phi - (K1 + K2) @ (q_d - q0), xp)
+
+        return solve() if xp is np else self._traced_target((q_d, tau_hat, K, phi, q0), solve)
 
     def _accel(self, t, delta, rate, u, p, xp):
         target = self._target(u[0], u[3], u[4], u[5], p.q0, xp)

@@ -30,7 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-__all__ = ["BufferedFunction", "casadi_xp", "to_casadi"]
+__all__ = ["BufferedFunction", "SameInputs", "casadi_xp", "to_casadi"]
 
 
 def to_casadi(value: Any) -> Any:
@@ -107,6 +107,39 @@ casadi_xp = SimpleNamespace(
     pi=np.pi,
 )
 """The CasADi array namespace (see the module documentation)."""
+
+
+class SameInputs:
+    """The last value computed from some inputs, returned again for the same objects.
+
+    A traced block's output and derivative are handed the same input symbols
+    by the engine; what both compute from them (a basis, a linear solve)
+    is then one node of the graph, evaluated once per RK4 stage, where two
+    separately built copies were evaluated twice (CasADi does not merge
+    them).  Inputs are compared by identity, and the memo keeps them alive,
+    so a new object never passes for an old one.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> memo, q = SameInputs(), ca.MX.sym("q", 2)
+    >>> a = memo((q,), lambda: ca.exp(q))
+    >>> memo((q,), lambda: ca.exp(q)) is a, memo((ca.MX.sym("r", 2),), lambda: q) is a
+    (True, False)
+    """
+
+    def __init__(self) -> None:
+        self._inputs: tuple = ()
+        self._value: Any = None
+
+    def __call__(self, inputs: tuple, compute: Any) -> Any:
+        """``compute()``, or its last result if ``inputs`` are the same objects as then."""
+        if len(inputs) == len(self._inputs) and all(
+                a is b for a, b in zip(inputs, self._inputs, strict=True)):
+            return self._value
+        value = compute()
+        self._inputs, self._value = tuple(inputs), value
+        return value
 
 
 class BufferedFunction:

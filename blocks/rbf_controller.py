@@ -93,7 +93,7 @@ import numpy as np
 
 from .block import Continuous
 from .errors import BlockError
-from .namespaces import BufferedFunction
+from .namespaces import BufferedFunction, SameInputs
 from .rbf import RBFLayer
 
 __all__ = ["BASES", "DEFAULT_GAINS", "MAX_CENTRES", "RBFController", "joint_layers",
@@ -277,7 +277,7 @@ class RBFController(Continuous):
         for key, value in values.items():
             self.add_parameter(key, self.check_parameter(key, value))
         self._compiled: dict[tuple, tuple] = {}
-        self._bases_memo: tuple | None = None
+        self._bases_memo = SameInputs()
 
     @property
     def n(self) -> int:
@@ -480,18 +480,13 @@ class RBFController(Continuous):
                 y[2 * n + 2 * nn:3 * n + 2 * nn], norms)
 
     def _traced_bases(self, u: tuple, p: Any) -> Any:
-        """``[Z_q(q); Z_qd(qd)]`` on the trace's symbols, once for the output and the
-        derivative of the same evaluation (the engine hands both the same inputs):
-        the two calls then share one evaluation of the Gaussians, where each kernel
-        evaluated its own (168 ``exp`` per RK4 stage on the 7-joint loop)."""
-        memo = self._bases_memo
-        if memo is not None and memo[0] is u[0] and memo[1] is u[1] \
-                and memo[2] is p.q_layer and memo[3] is p.qd_layer:
-            return memo[4]
-        zq = p.q_layer(u[0], xp=ca)
-        zb = ca.vertcat(zq, p.qd_layer(u[1], xp=ca))
-        self._bases_memo = (u[0], u[1], p.q_layer, p.qd_layer, zb)
-        return zb
+        """``[Z_q(q); Z_qd(qd)]`` on the trace's symbols, shared by the output and the
+        derivative of the same evaluation
+        (:class:`~admittance.blocks.namespaces.SameInputs`): one evaluation of the
+        Gaussians where each kernel evaluated its own (168 ``exp`` per RK4 stage on
+        the 7-joint loop)."""
+        return self._bases_memo((u[0], u[1], p.q_layer, p.qd_layer), lambda: ca.vertcat(
+            p.q_layer(u[0], xp=ca), p.qd_layer(u[1], xp=ca)))
 
     # -- block methods ----------------------------------------------------------------
     def output(self, t, x, u, p, xp):
