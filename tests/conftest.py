@@ -1,5 +1,7 @@
 """Test configuration shared by the whole suite."""
 
+import shutil
+
 import matplotlib
 import pytest
 
@@ -10,6 +12,10 @@ matplotlib.use("Agg")
 # script, and a full run (no paths or -k given) that collects fewer tests than
 # the suite has fails too: a lost test folder or a broken import shows up red.
 MIN_TESTS_FULL_RUN = 100
+
+#: Whether a C compiler is on this machine, and the mark of the tests that need one.
+HAVE_CC = any(shutil.which(c) for c in ("cc", "gcc", "clang"))
+needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler on this machine")
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

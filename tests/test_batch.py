@@ -1,16 +1,13 @@
 """simulate_batch gives, copy for copy, what a loop of simulate calls gives."""
 
-import shutil
 
 import numpy as np
 import pytest
+from conftest import needs_cc
 
 from admittance.blocks import Constant, Gain, Integrator, Sine, Step, Sum
 from admittance.blocks.errors import BlockError, SimulationError
 from admittance.diagrams import Diagram, simulate, simulate_batch
-
-needs_cc = pytest.mark.skipif(not any(shutil.which(c) for c in ("cc", "gcc", "clang")),
-                              reason="no C compiler on this machine")
 
 
 def driven() -> Diagram:

@@ -12,13 +12,12 @@ The cache's digests, owner and mode checks are tested in test_jit_cache.py.
 from __future__ import annotations
 
 import os
-import shutil
 import stat
 import warnings
 
 import numpy as np
 import pytest
-from conftest import square_plus
+from conftest import HAVE_CC, needs_cc, square_plus
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -31,9 +30,6 @@ from admittance.diagrams.codegen import (
     find_compiler,
 )
 from admittance.diagrams.compiled import BackendWarning
-
-HAVE_CC = any(shutil.which(c) for c in ("cc", "gcc", "clang"))
-needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler on this machine")
 
 
 @needs_cc

@@ -6,6 +6,7 @@ import warnings
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import needs_cc
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -426,9 +427,6 @@ def test_a_nan_between_logged_rows_is_caught_and_located():
 
 
 # -- the matrix graph's quiet runs in plain C (diagrams/native_rk4.py) -------------------
-_HAVE_CC = any(__import__("shutil").which(c) for c in ("cc", "gcc", "clang"))
-
-
 def _quiet_pair(built, symbolic=()):
     """The JIT library's quiet runs (plain C) and the same runs as CasADi graphs (VM)."""
     jit = CompiledDiagram(built, jit=True, graph="MX", symbolic=symbolic)
@@ -436,17 +434,20 @@ def _quiet_pair(built, symbolic=()):
     return jit, vm
 
 
-@pytest.mark.skipif(not _HAVE_CC, reason="no C compiler on this machine")
+@pytest.fixture(scope="module")
+def library_pair():
+    """:func:`_quiet_pair` of every library block, the gain ``k.k`` symbolic."""
+    return _quiet_pair(_library_built(), symbolic=("k.k",))
+
+
+@needs_cc
 @settings(max_examples=10, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), h=st.sampled_from([1e-3, 3.7e-4, 2.5e-2]),
        k=st.sampled_from([1, 4, 16, 64]))
-def test_native_quiet_runs_equal_the_matrix_graphs_bit_for_bit(seed, h, k):
+def test_native_quiet_runs_equal_the_matrix_graphs_bit_for_bit(library_pair, seed, h, k):
     """Every library block, discrete states and a symbolic parameter: the C loops give
     the CasADi graph's states exactly (the same operations in the same order)."""
-    global _NATIVE_PAIR
-    if "_NATIVE_PAIR" not in globals():
-        _NATIVE_PAIR = _quiet_pair(_library_built(), symbolic=("k.k",))
-    jit, vm = _NATIVE_PAIR
+    jit, vm = library_pair
     rng = np.random.default_rng(seed)
     x0 = jit.engine.initial_state() + rng.normal(0.0, 0.3, jit.engine.nx)
     times = 0.01 + h * np.arange(k)
@@ -458,7 +459,7 @@ def test_native_quiet_runs_equal_the_matrix_graphs_bit_for_bit(seed, h, k):
     np.testing.assert_array_equal(a, b)
 
 
-@pytest.mark.skipif(not _HAVE_CC, reason="no C compiler on this machine")
+@needs_cc
 def test_native_quiet_runs_with_network_kernels(monkeypatch):
     """The RBF networks called as matrix kernels (taken into the graph): JIT runs and the
     logged simulation equal the virtual machine's and the numeric backend's."""
@@ -510,7 +511,7 @@ def test_the_run_log_keeps_compiled_states_in_one_reserved_array():
     np.testing.assert_array_equal(X[:, 0], [1, 1, 2, 3, 3, 4, 4, 4])
 
 
-@pytest.mark.skipif(not _HAVE_CC, reason="no C compiler on this machine")
+@needs_cc
 @pytest.mark.parametrize(("first_step", "every", "n"), [(0, 5, 37), (3, 7, 37), (1, 100, 37),
                                                         (0, 300, 700), (5, 1000, 700)])
 def test_native_logged_rows_equal_the_full_segment_bit_for_bit(first_step, every, n):
